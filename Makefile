@@ -1,0 +1,33 @@
+# rotor_twin: developer and CI entry points. `make test` is what CI runs (.ci/run).
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: venv run test test-slow bench clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt setup.py
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps -e .
+	touch $(STAMP)
+
+# The main job: until the ROS nodes exist, a nonlinear simulation of the default rig.
+run: venv
+	$(VENV)/bin/rotor-twin simulate --support combined --speed-rpm 2000 --duration 2
+
+# Fast suite (about 10 min on 2 cores); slow validation behind the `slow` marker: make test-slow.
+test: venv
+	$(PY) -m pytest -q -m "not slow" test
+
+test-slow: venv
+	$(PY) -m pytest -q -m slow test
+
+bench: venv
+	$(VENV)/bin/rotor-twin bench
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,20 @@
+"""The one place that sets numba's defaults for the core's kernels.
+
+``fastmath`` stays off (reductions keep IEEE order, results match the numpy reference bit for
+bit where the order is the same). Caching to disk is on unless ``ROTOR_TWIN_NUMBA_CACHE=0``.
+"""
+from __future__ import annotations
+
+import os
+
+import numba
+
+CACHE = os.environ.get("ROTOR_TWIN_NUMBA_CACHE", "1") not in ("0", "false", "no")
+
+
+def njit(*args, **kwargs):
+    """numba.njit with the project's defaults (fastmath off, cache switchable)."""
+    kwargs.setdefault("fastmath", False)
+    kwargs.setdefault("cache", CACHE)
+    kwargs.setdefault("nogil", True)
+    return numba.njit(*args, **kwargs)

@@ -1,0 +1,70 @@
+"""Craig-Bampton reduction of the rotor for faster transient runs (DESIGN 3.6).
+
+Boundary DOFs kept physical: x and y of the two bearing journals (where the contact forces act)
+and the SC masses. Interior DOFs are represented by the static constraint modes of the boundary
+and the fixed-interface normal modes up to a cutoff frequency. Gyroscopic and damping matrices
+are projected with the same basis. The error against the full model is measured in
+``test/test_reduction.py`` and reported by ``rotor-twin bench``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from .fe import RotorModel, Support
+
+__all__ = ["craig_bampton", "craig_bampton_basis"]
+
+
+def craig_bampton_basis(model: RotorModel, cutoff_hz: float) -> tuple[np.ndarray, int]:
+    """Basis T (n_rotor, 4 + m) of the rotor DOFs: columns 0-3 the boundary DOFs (bearing x, y),
+    then m fixed-interface modes below ``cutoff_hz`` (at least one per plane).
+
+    Returns (T, m).
+    """
+    nr = model.n_rotor_dof
+    K, M = model.K[:nr, :nr], model.M[:nr, :nr]
+    b = np.asarray(model.bearing_dofs)
+    i = np.setdiff1d(np.arange(nr), b)
+    Kii, Kib = K[np.ix_(i, i)], K[np.ix_(i, b)]
+    psi = -np.linalg.solve(Kii, Kib)
+    w2, phi = scipy.linalg.eigh(Kii, M[np.ix_(i, i)])
+    f = np.sqrt(np.maximum(w2, 0.0)) / (2 * np.pi)
+    m = max(2, int(np.count_nonzero(f <= cutoff_hz)))
+    T = np.zeros((nr, 4 + m))
+    T[b, np.arange(4)] = 1.0
+    T[np.ix_(i, np.arange(4))] = psi
+    T[np.ix_(i, np.arange(4, 4 + m))] = phi[:, :m]
+    return T, m
+
+
+def craig_bampton(model: RotorModel, *, cutoff_hz: float = 3000.0):
+    """The reduced :class:`~rotor_twin.core.solver.SolverSystem` of ``model``.
+
+    Solver coordinates: [bearing 1 x, y, bearing 2 x, y, modal coordinates..., SC x, y (combined)].
+    """
+    from .solver import SolverSystem, _pad_bearing_only
+
+    nr = model.n_rotor_dof
+    n60 = nr + 4
+    Tr, m = craig_bampton_basis(model, cutoff_hz)
+    combined = model.support is Support.COMBINED
+    nc = 4 + m + (4 if combined else 0)
+    T = np.zeros((n60, nc))
+    T[:nr, :4 + m] = Tr
+    if combined:
+        T[nr:, 4 + m:] = np.eye(4)
+    M, K, C, G, Ksc, g = _pad_bearing_only(model)
+
+    def project(X):
+        return T.T @ X @ T
+
+    Mr = project(M)
+    ux, uy = np.zeros(n60), np.zeros(n60)
+    ux[model.disk_dofs[0]] = 1.0
+    uy[model.disk_dofs[1]] = 1.0
+    T_pinv = np.linalg.solve(Mr, T.T @ M)   # mass-weighted projection onto the basis
+    ishaft = np.arange(4, dtype=np.int64)
+    isc = np.arange(4 + m, 8 + m, dtype=np.int64) if combined else -np.ones(4, np.int64)
+    return SolverSystem(model, Mr, project(K), project(C), project(G), project(Ksc), T.T @ g,
+                        T.T @ ux, T.T @ uy, ishaft, isc, T=T, T_pinv=T_pinv, label=f"reduced({m} modes)")

@@ -1,0 +1,617 @@
+"""Newmark time integration of the nonlinear rotor: the stepping API used by nodes and CLI.
+
+:class:`Simulation` holds the state and advances it in output samples (2048 Hz by default, each
+output sample is 81 solver steps of 1/(2048*81) s, DESIGN 3.6) through the numba kernel of
+:mod:`rotor_twin.core.kernels`. Between calls the caller may change the speed (with a ramp), the
+clearance, unbalance, gravity or the support; the stream of samples continues without a gap.
+
+Notes
+-----
+Newmark average acceleration (gamma 1/2, beta 1/4). The effective stiffness
+``S = K + 2/dt (C + W_ref G) + 4/dt^2 M`` is inverted once per factored speed W_ref; with the
+equation of motion at step n used to eliminate ``M a_n``, the increment is
+``S^-1 [-2 K q_n + 4/dt M v_n + F_n + F_n+1]`` (F: all forces) plus the response ``S^-1 P' F_b`` to the
+bearing forces, which depend only on the 4 journal-minus-race displacements ``r = P q``: a Newton
+iteration on those 4 unknowns per step (DESIGN 3.6: condensation on the contact DOFs). A speed
+deviation from W_ref is applied explicitly, ``-(W - W_ref) S^-1 G v``, and the matrices are
+refactored when it exceeds ``refactor_tol``.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections import OrderedDict, deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels
+from .daq import Decimator
+from .fe import RotorModel, Support, assemble
+from .linear import static_equilibrium, contact_forces
+from .rig import Rig
+
+__all__ = ["DEFAULT_DT", "OUTPUT_RATE", "SolverDivergence", "SolverSystem", "Samples", "Simulation",
+           "full_system"]
+
+log = logging.getLogger(__name__)
+
+OUTPUT_RATE = 2048.0            # Hz, the rig's DAQ rate (LMS front end, paper Sec. 4)
+STEPS_PER_SAMPLE = 81           # 2048 * 81 = 165888 Hz solver rate
+DEFAULT_DT = 1.0 / (OUTPUT_RATE * STEPS_PER_SAMPLE)  # 6.03e-6 s, the paper's converged step
+STAGE1 = 9                      # boxcar stage of the decimator (solver steps per stage-1 sample)
+
+
+class SolverDivergence(RuntimeError):
+    """The solution diverged; the message says when (sim time) and where (bearing)."""
+
+    def __init__(self, message: str, time: float, cause: str):
+        super().__init__(message)
+        self.time, self.cause = time, cause
+
+
+@dataclass(frozen=True)
+class SolverSystem:
+    """Linear matrices in solver coordinates c (physical q = T c).
+
+    M, K, C, G, K_sc : (n, n); gravity, unb_x, unb_y : (n,) force vectors (N) for the weight and
+    a unit force at the disk in x and y; ishaft, isc : (4,) int coordinates of the bearing journals
+    and SC masses (isc = -1 in bearing-only support); T : (n_model, n) or None (identity);
+    T_pinv : (n, n_model) or None; model : the physical RotorModel.
+    """
+
+    model: RotorModel
+    M: np.ndarray
+    K: np.ndarray
+    C: np.ndarray
+    G: np.ndarray
+    K_sc: np.ndarray
+    gravity: np.ndarray
+    unb_x: np.ndarray
+    unb_y: np.ndarray
+    ishaft: np.ndarray
+    isc: np.ndarray
+    T: np.ndarray | None = None
+    T_pinv: np.ndarray | None = None
+    label: str = "full"
+
+    @property
+    def n(self) -> int:
+        return self.M.shape[0]
+
+    def stiffness(self, speed: float) -> np.ndarray:
+        """K plus the SC springs at spin speed ``speed`` (rad/s)."""
+        if self.model.support is Support.BEARING:
+            return self.K
+        return self.K + self.model.rig.squirrel_cage.stiffness(speed / (2 * math.pi)) * self.K_sc
+
+    def to_physical(self, c: np.ndarray) -> np.ndarray:
+        """Physical DOFs in the output layout (..., 60) from solver coordinates (..., n)."""
+        return c if self.T is None else c @ self.T.T
+
+    def from_physical(self, q: np.ndarray) -> np.ndarray:
+        """Solver coordinates from physical DOFs (least squares for a reduced model)."""
+        return q.copy() if self.T_pinv is None else self.T_pinv @ q
+
+
+def _pad_bearing_only(model: RotorModel) -> tuple[np.ndarray, ...]:
+    """Model matrices in the 60-DOF layout: bearing-only support gets 4 idle SC DOFs.
+
+    The idle DOFs (unit mass and stiffness, no coupling, no load) stay at zero; they keep the
+    solver layout equal to the output layout, and 60 rows run faster through BLAS than 56.
+    """
+    n, nm = 4 * model.rig.n_nodes + 4, model.n_dof
+    out = []
+    for X, idle in ((model.M, 1.0), (model.K, 1.0), (model.C, 0.0), (model.G, 0.0), (model.K_sc_unit, 0.0)):
+        Y = np.zeros((n, n))
+        Y[:nm, :nm] = X
+        Y[np.arange(nm, n), np.arange(nm, n)] = idle
+        out.append(Y)
+    g = np.zeros(n)
+    g[:nm] = model.gravity_force
+    return (*out, g)
+
+
+def full_system(model: RotorModel) -> SolverSystem:
+    """The full-order system: solver coordinates are the DOFs of the 60-DOF output layout."""
+    M, K, C, G, Ksc, g = _pad_bearing_only(model)
+    n = M.shape[0]
+    ux, uy = np.zeros(n), np.zeros(n)
+    ux[model.disk_dofs[0]] = 1.0
+    uy[model.disk_dofs[1]] = 1.0
+    isc = model.sc_dofs.astype(np.int64) if model.support is Support.COMBINED else -np.ones(4, np.int64)
+    return SolverSystem(model, M, K, C, G, Ksc, g, ux, uy, model.bearing_dofs.astype(np.int64), isc)
+
+
+@dataclass
+class _Factor:
+    S: np.ndarray
+    Sinv: np.ndarray
+    A: np.ndarray
+    s_g: np.ndarray
+    s_ux: np.ndarray
+    s_uy: np.ndarray
+    Bg: np.ndarray
+    gcols: np.ndarray
+    W: np.ndarray
+    H: np.ndarray
+
+
+def _factor(system: SolverSystem, speed_ref: float, dt: float) -> _Factor:
+    M, C, G = system.M, system.C, system.G
+    K = system.stiffness(speed_ref)
+    Ce = C + speed_ref * G
+    S = K + (2.0 / dt) * Ce + (4.0 / dt**2) * M
+    Sinv = np.linalg.inv(S)
+    A = np.ascontiguousarray(Sinv @ np.hstack([-2.0 * K, (4.0 / dt) * M]))
+    P = np.zeros((4, system.n))
+    for i in range(4):
+        P[i, system.ishaft[i]] = 1.0
+        if system.isc[i] >= 0:
+            P[i, system.isc[i]] = -1.0
+    W = np.ascontiguousarray(Sinv @ P.T)
+    gcols = np.flatnonzero(np.any(G != 0.0, axis=0)).astype(np.int64)
+    Bg = np.asfortranarray(-Sinv @ G[:, gcols])
+    return _Factor(S, Sinv, A, Sinv @ system.gravity, Sinv @ system.unb_x, Sinv @ system.unb_y,
+                   Bg, gcols, W, np.ascontiguousarray(P @ W))
+
+
+@dataclass
+class Samples:
+    """Output samples at the output rate, physical layout of the combined model.
+
+    t : (m,) s; q, v, a : (m, n_dof) DOF displacement (m, rad), velocity, acceleration (SC DOFs
+    zero in bearing-only support); ball_loads : (m, 2, N) N; bearing_force : (m, 2, 2) force on
+    the shaft [bearing, (x, y)] in N; shaft_angle : (m,) rad; speed : (m,) rad/s;
+    loaded_balls : (m, 2); support : (m,) 0 bearing / 1 combined at the sample instant.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    ball_loads: np.ndarray
+    bearing_force: np.ndarray
+    shaft_angle: np.ndarray
+    speed: np.ndarray
+    loaded_balls: np.ndarray
+    dof_names: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return self.t.shape[0]
+
+
+class Simulation:
+    """The coupled rotor-bearing(-SC) model advanced in time.
+
+    Parameters
+    ----------
+    rig : Rig
+    support : 'bearing' or 'combined'
+    speed_rpm : float
+        Initial spin speed.
+    dt : float
+        Solver step in s; must divide 1/output_rate into ``steps_per_sample`` steps (default the
+        paper's step, 81 steps per 2048 Hz sample).
+    reduced : bool
+        Craig-Bampton reduced model (:mod:`rotor_twin.core.reduction`) instead of the full one.
+    reduction_cutoff_hz : float
+        Highest fixed-interface mode kept by the reduced model.
+    refactor_tol : float
+        Speed deviation (rad/s) from the factored speed that triggers a refactorisation.
+    newton_tol : float
+        Newton stops when the correction of the journal-minus-race displacements is below this
+        (m); the forces then get the last linear correction, leaving an error of order
+        kb dr^1.5 (below 1e-3 N at the default 1e-10 m, against loads of tens of N; measured).
+    linear_bearing_stiffness : float, optional
+        Replace the Hertz contacts by isotropic linear springs of this stiffness (N/m) per bearing
+        (the linear model of the validation tests; no clearance, no varying compliance).
+    rayleigh : (a, b), optional
+        Rotor damping C = a M + b K; default fitted from the rig (fixed for the whole run).
+    """
+
+    def __init__(self, rig: Rig, support: "str | Support" = "bearing", *, speed_rpm: float = 0.0,
+                 dt: float = DEFAULT_DT, output_rate: float = OUTPUT_RATE, reduced: bool = False,
+                 reduction_cutoff_hz: float = 3000.0, refactor_tol: float = 0.5,
+                 newton_tol: float = 1e-10, newton_max_iter: int = 30,
+                 linear_bearing_stiffness: float | None = None, rayleigh: tuple[float, float] | None = None):
+        steps = output_rate * dt
+        self.steps_per_sample = int(round(1.0 / steps))
+        if self.steps_per_sample < STAGE1 or abs(self.steps_per_sample * dt * output_rate - 1.0) > 1e-9 \
+                or self.steps_per_sample % STAGE1:
+            raise ValueError(f"dt: {dt!r} s is not allowed; 1/(output_rate dt) must be a whole multiple "
+                             f"of {STAGE1} (the default is 1/({output_rate:g}*81) s)")
+        self.rig = rig
+        self.dt = dt
+        self.output_rate = output_rate
+        self.reduced = reduced
+        self.reduction_cutoff_hz = reduction_cutoff_hz
+        self.refactor_tol = refactor_tol
+        self.newton = np.array([newton_tol, float(newton_max_iter)])
+        from .linear import rayleigh_fit
+
+        # rotor damping fixed for the whole run (the paper has one C_r for both supports)
+        self._rayleigh = rayleigh_fit(rig) if rayleigh is None else tuple(rayleigh)
+        self.linear_bearing_stiffness = linear_bearing_stiffness
+        self._factors: OrderedDict = OrderedDict()
+        self.speed = 2 * math.pi * speed_rpm / 60.0
+        self.target_speed = self.speed
+        self.ramp = 0.0                      # rad/s^2, magnitude
+        self.phi = 0.0
+        self.step = 0                        # global step index of the current state
+        self.stats = np.zeros(4)
+        self._build(Support.parse(support))
+        self._set_state(self.system.from_physical(self._static()), np.zeros(self.system.n))
+        n_model = self.n_phys
+        nb = rig.bearing.balls
+        self._nch_solver = None
+        self.n_channels = 3 * n_model + 2 * nb + 4      # physical output channels
+        # the decimator works in solver coordinates (fewer channels for the reduced model; the
+        # filter is linear, so it commutes with the transformation to physical DOFs)
+        self.decimator = Decimator(self._solver_channels(), STAGE1, self.steps_per_sample // STAGE1)
+        self._acc = np.zeros(0)
+        self._acc_count = np.zeros(1, np.int64)
+        self._points: deque = deque()
+        self._start_outputs()
+
+    # --- configuration ------------------------------------------------------------------------
+    @property
+    def support(self) -> Support:
+        return self.system.model.support
+
+    @property
+    def n_phys(self) -> int:
+        """DOFs of the physical output layout (rotor plus 4 SC DOFs, whatever the support)."""
+        return 4 * self.rig.n_nodes + 4
+
+    @property
+    def time(self) -> float:
+        """Simulated time of the current state in s."""
+        return self.step * self.dt
+
+    @property
+    def next_sample_time(self) -> float:
+        """Time stamp (s) of the next output sample :meth:`advance` returns."""
+        return self.decimator.next_index / self.output_rate
+
+    def _build(self, support: Support) -> None:
+        model = assemble(self.rig, support, rayleigh=self._rayleigh)
+        if self.linear_bearing_stiffness is not None:
+            import dataclasses
+
+            from .linear import isotropic_bearing_matrix
+
+            model = dataclasses.replace(
+                model, K=model.K + isotropic_bearing_matrix(model, self.linear_bearing_stiffness))
+        if self.reduced:
+            from .reduction import craig_bampton
+
+            self.system = craig_bampton(model, cutoff_hz=self.reduction_cutoff_hz)
+        else:
+            self.system = full_system(model)
+        self._factors.clear()
+        nb = self.rig.bearing.balls
+        self._cos_a = np.cos(2 * np.pi * np.arange(nb) / nb)
+        self._sin_a = np.sin(2 * np.pi * np.arange(nb) / nb)
+        self._loads = np.zeros(2 * nb)
+
+    def _nonlinear(self, c: np.ndarray) -> np.ndarray:
+        """Contact forces in solver coordinates at coordinates c."""
+        nm = self.system.model.n_dof
+        q = self.system.to_physical(c)
+        f = np.zeros(self.n_phys)
+        if self.linear_bearing_stiffness is None:
+            f[:nm] = contact_forces(self.system.model, q[:nm], self.phi)[0]
+        return f if self.system.T is None else self.system.T.T @ f
+
+    def _set_state(self, c: np.ndarray, v: np.ndarray) -> None:
+        """Set displacement and velocity; the acceleration follows from the equation of motion."""
+        s = self.system
+        me, ph = self.rig.disk.unbalance, self.rig.disk.unbalance_phase
+        a_ang = self.phi + ph
+        fu = me * self.speed**2 * (math.cos(a_ang) * s.unb_x + math.sin(a_ang) * s.unb_y)
+        rhs = s.gravity + fu + self._nonlinear(c) - (s.C + self.speed * s.G) @ v - s.stiffness(self.speed) @ c
+        a = np.linalg.solve(s.M, rhs)
+        self.z = np.ascontiguousarray(np.concatenate([c, v, a]))
+        # all forces at this step (the recurrence needs them, see the module notes)
+        self._fvec = s.gravity + fu + self._nonlinear(c)
+        r = np.empty(4)
+        for i in range(4):
+            r[i] = c[s.ishaft[i]] - (c[s.isc[i]] if s.isc[i] >= 0 else 0.0)
+        self._r_hist = np.vstack([r, r, r])
+
+    def _output_vector(self) -> np.ndarray:
+        """Current output channels (solver coordinates for q, v, a)."""
+        s = self.system
+        nb = self.rig.bearing.balls
+        loads, F = np.zeros(2 * nb), np.zeros(4)
+        q = s.to_physical(self.z[:s.n])[:s.model.n_dof]
+        from .forces import bearing_force
+
+        for b in range(2 if self.linear_bearing_stiffness is None else 0):
+            rel = q[s.model.bearing_dofs[2 * b:2 * b + 2]]
+            if s.model.support is Support.COMBINED:
+                rel = rel - q[s.model.sc_dofs[2 * b:2 * b + 2]]
+            Fb, _, Q = bearing_force(self.rig.bearing, rel, self.phi)
+            loads[b * nb:(b + 1) * nb] = Q
+            F[2 * b:2 * b + 2] = Fb
+        return np.concatenate([self.z, loads, F])
+
+    def _solver_channels(self) -> int:
+        return 3 * self.system.n + 2 * self.rig.bearing.balls + 4
+
+    def _solver_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Physical output rows -> the current solver coordinates (exact for a shared basis)."""
+        s = self.system
+        if s.T is None:
+            return rows
+        nphys = self.n_phys
+        parts = [rows[:, k * nphys:(k + 1) * nphys] @ s.T_pinv.T for k in range(3)]
+        return np.hstack(parts + [rows[:, 3 * nphys:]])
+
+    def _physical_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Stage-1 rows in solver coordinates -> the physical output layout."""
+        s = self.system
+        if s.T is None:
+            return rows
+        n, nphys = s.n, self.n_phys
+        out = np.empty((rows.shape[0], self.n_channels))
+        for k in range(3):
+            out[:, k * nphys:(k + 1) * nphys] = s.to_physical(rows[:, k * n:(k + 1) * n])
+        out[:, 3 * nphys:] = rows[:, 3 * n:]
+        return out
+
+    def _start_outputs(self) -> None:
+        """Prime the decimator with the current state (as if it had held since t = -inf)."""
+        y = self._output_vector()
+        half = STAGE1 // 2
+        self._acc = y * (half + 1)
+        self._acc_count[0] = half + 1
+        self.decimator.prime(y, first_index=self.step // self.steps_per_sample)
+        self._points.clear()
+        self._points.append((self.step // self.steps_per_sample, self.phi, self.speed, *self._loaded_now()))
+
+    def _loaded_now(self) -> tuple[float, float]:
+        nb = self.rig.bearing.balls
+        loads = self._output_vector()[3 * self.system.n:3 * self.system.n + 2 * nb]
+        return float(np.count_nonzero(loads[:nb])), float(np.count_nonzero(loads[nb:]))
+
+    def set_speed(self, speed_rpm: float, ramp_rpm_s: float = 0.0) -> None:
+        """Go to ``speed_rpm``: at once (ramp 0) or at ``ramp_rpm_s`` (rpm per s, > 0)."""
+        if not math.isfinite(speed_rpm) or speed_rpm < 0:
+            raise ValueError(f"speed_rpm: {speed_rpm!r} is not allowed; expected >= 0")
+        if not math.isfinite(ramp_rpm_s) or ramp_rpm_s < 0:
+            raise ValueError(f"speed_ramp_rpm_s: {ramp_rpm_s!r} is not allowed; expected >= 0")
+        self.target_speed = 2 * math.pi * speed_rpm / 60.0
+        self.ramp = 2 * math.pi * ramp_rpm_s / 60.0
+        if self.ramp == 0.0:
+            self.speed = self.target_speed
+            self._refresh()
+
+    def set_clearance(self, clearance: float) -> None:
+        """Bearing radial clearance in m."""
+        self.rig = self.rig.with_values(clearance=clearance)
+        self.system = dataclass_replace_rig(self.system, self.rig)
+        self._refresh()
+
+    def set_unbalance(self, unbalance: float) -> None:
+        """Disk unbalance m e in kg m."""
+        self.rig = self.rig.with_values(unbalance=unbalance)
+        self.system = dataclass_replace_rig(self.system, self.rig)
+        self._refresh()
+
+    def set_gravity(self, gravity: float) -> None:
+        """Gravitational acceleration in m/s^2 (0 switches gravity off)."""
+        self.rig = self.rig.with_values(gravity=gravity)
+        support = self.support
+        self._build(support)
+        self._refresh()
+
+    def set_support(self, support: "str | Support") -> None:
+        """Switch the support; rotor DOFs carried over, SC masses at their static equilibrium."""
+        support = Support.parse(support)
+        if support is self.support:
+            return
+        q = self.system.to_physical(self.z[:self.system.n]).copy()
+        v = self.system.to_physical(self.z[self.system.n:2 * self.system.n]).copy()
+        acc = self._physical_rows(self._acc[None, :])[0]
+        old_physical = self._physical_rows
+        nr = 4 * self.rig.n_nodes
+        self._build(support)
+        if self.system.T is not None:   # reduced: history into the new coordinates
+            self.decimator.transform(lambda rows: self._solver_rows(old_physical(rows)),
+                                     self._solver_channels())
+        v[nr:] = 0.0
+        q[nr:] = self._sc_equilibrium(q) if support is Support.COMBINED else 0.0
+        self._set_state(self.system.from_physical(q), self.system.from_physical(v))
+        if self.system.T is not None or acc.shape != self._acc.shape:  # partial stage-1 sum
+            n, nphys = self.system.n, self.n_phys
+            self._acc = np.concatenate([self.system.from_physical(acc[k * nphys:(k + 1) * nphys])
+                                        for k in range(3)] + [acc[3 * nphys:]])
+
+    def _sc_equilibrium(self, q: np.ndarray) -> np.ndarray:
+        """SC positions in equilibrium with their springs, weight and the current journal positions."""
+        from .forces import bearing_force
+
+        rig, model = self.rig, self.system.model
+        k = rig.squirrel_cage.stiffness(self.speed / (2 * math.pi))
+        out = np.zeros(4)
+        for b in range(2):
+            xj = q[model.bearing_dofs[2 * b:2 * b + 2]]
+            xs = np.array([0.0, -rig.squirrel_cage.mass * rig.gravity / k])
+            for _ in range(60):
+                F, J, _ = bearing_force(rig.bearing, xj - xs, self.phi)
+                res = -k * xs - F + np.array([0.0, -rig.squirrel_cage.mass * rig.gravity])
+                jac = -k * np.eye(2) + J
+                dx = np.linalg.solve(jac, -res)
+                xs = xs + dx
+                if np.max(np.abs(dx)) < 1e-14:
+                    break
+            out[2 * b:2 * b + 2] = xs
+        return out
+
+    def reset(self) -> None:
+        """Back to the static equilibrium with the current settings; time goes on."""
+        self._set_state(self.system.from_physical(self._static()), np.zeros(self.system.n))
+
+    def _static(self) -> np.ndarray:
+        """Static equilibrium under gravity in the output layout (60,)."""
+        q = np.zeros(self.n_phys)
+        if self.linear_bearing_stiffness is not None:
+            model = self.system.model
+            q[:model.n_dof] = np.linalg.solve(model.stiffness(self.speed), model.gravity_force)
+            return q
+        qm = static_equilibrium(self.system.model, speed=self.speed, shaft_angle=self.phi)
+        q[:qm.shape[0]] = qm
+        return q
+
+    def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Set displacement and velocity (output layout, shape (60,)); acceleration from the EOM."""
+        q, v = np.asarray(q, float), np.asarray(v, float)
+        if q.shape != (self.n_phys,) or v.shape != (self.n_phys,):
+            raise ValueError(f"state: q and v must have shape ({self.n_phys},)")
+        self._set_state(self.system.from_physical(q), self.system.from_physical(v))
+
+    def _refresh(self) -> None:
+        """Make the acceleration consistent after a change of forces (no jump in q, v)."""
+        c = self.z[:self.system.n].copy()
+        v = self.z[self.system.n:2 * self.system.n].copy()
+        self._set_state(c, v)
+
+    # --- stepping -----------------------------------------------------------------------------
+    def _get_factor(self, speed_ref: float) -> _Factor:
+        key = round(speed_ref, 9)
+        f = self._factors.get(key)
+        if f is None:
+            f = _factor(self.system, speed_ref, self.dt)
+            self._factors[key] = f
+            if len(self._factors) > 8:
+                self._factors.popitem(last=False)
+        else:
+            self._factors.move_to_end(key)
+        return f
+
+    CHUNK = 81 * 256   # steps per kernel call at most: keeps output buffers in cache
+
+    def _run_steps(self, n_steps: int, out_rows: list) -> None:
+        """Advance n_steps solver steps, splitting at ramp ends, refactorisations and chunks."""
+        left = n_steps
+        while left > 0:
+            w0 = self.speed
+            if self.ramp > 0.0 and self.target_speed != w0:
+                sign = 1.0 if self.target_speed > w0 else -1.0
+                alpha = sign * self.ramp
+                to_target = int(math.ceil(abs(self.target_speed - w0) / self.ramp / self.dt - 1e-9))
+                per_tol = max(1, int(2 * self.refactor_tol / self.ramp / self.dt))
+                seg = min(left, to_target, per_tol, self.CHUNK)
+                w_ref = w0 + alpha * seg * self.dt / 2
+                if seg == to_target:
+                    alpha = (self.target_speed - w0) / (seg * self.dt)
+            else:
+                alpha, seg, w_ref = 0.0, min(left, self.CHUNK), w0
+            fac = self._get_factor(w_ref)
+            self._kernel(seg, fac, w0, alpha, w_ref, out_rows)
+            left -= seg
+
+    def _kernel(self, n_steps: int, fac: _Factor, w0: float, alpha: float, w_ref: float, out_rows: list) -> None:
+        s = self.system
+        rig = self.rig
+        time_par = np.array([self.phi, w0, alpha, w_ref, rig.disk.unbalance, rig.disk.unbalance_phase])
+        kb = 0.0 if self.linear_bearing_stiffness is not None else rig.bearing.hertz_stiffness
+        bear = np.array([kb, rig.bearing.clearance, rig.bearing.cage_speed_ratio,
+                         rig.bearing.max_penetration])
+        nch = 3 * s.n + 2 * rig.bearing.balls + 4
+        if self._acc.shape[0] != nch:
+            raise RuntimeError("internal: output accumulator does not match the system")
+        out = np.empty((n_steps // STAGE1 + 2, nch))
+        points = np.empty((n_steps // self.steps_per_sample + 2, 4))
+        e = fac.Sinv @ self._fvec
+        n_out, n_pts, code, err_step, where = kernels.newmark_segment(
+            n_steps, self.z, e, fac.A, fac.s_g, fac.s_ux, fac.s_uy, fac.Bg, fac.gcols, fac.W, fac.H, s.ishaft, s.isc,
+            self.dt, time_par, bear, self._cos_a, self._sin_a, self._r_hist, self.newton, self._acc,
+            self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
+        self._fvec = fac.S @ e
+        if n_out:
+            out_rows.append(out[:n_out].copy())
+        first_pt = (self.step // self.steps_per_sample) + 1
+        for i in range(n_pts):
+            self._points.append((first_pt + i, *points[i]))
+        if code != kernels.OK:
+            done = err_step - 1 - self.step
+            self.step = err_step - 1
+            self.phi = time_par[0]
+            self.speed = w0 + alpha * done * self.dt
+            t = err_step * self.dt
+            cause = {kernels.NON_FINITE: "non-finite displacement",
+                     kernels.PENETRATION: f"ball deformation beyond {rig.bearing.max_penetration * 1e6:g} um",
+                     kernels.NEWTON: "Newton iterations on the contact forces did not converge"}[code]
+            place = f" at bearing {where + 1} (node {rig.bearing_nodes[where] + 1})" if where >= 0 else ""
+            raise SolverDivergence(f"solution diverged at t = {t:.6f} s{place}: {cause} "
+                                   f"(speed {self.speed * 30 / math.pi:.1f} rpm, support {self.support.value}, "
+                                   f"clearance {rig.bearing.clearance * 1e6:g} um)", t, cause)
+        self.step += n_steps
+        self.phi = time_par[0]
+        self.speed = w0 + alpha * n_steps * self.dt
+        if alpha != 0.0 and abs(self.speed - self.target_speed) < 1e-9:
+            self.speed = self.target_speed
+
+    def run_steps(self, n_steps: int) -> None:
+        """Advance ``n_steps`` solver steps, feeding the decimator (outputs kept for advance)."""
+        while n_steps > 0:
+            rows: list = []
+            seg = min(n_steps, self.CHUNK)
+            self._run_steps(seg, rows)
+            for r in rows:
+                self.decimator.push(r)
+            n_steps -= seg
+
+    def advance(self, n_samples: int) -> Samples:
+        """Advance until ``n_samples`` more output samples are complete and return them.
+
+        The samples continue exactly where the previous call ended (time stamps
+        ``next_sample_time + k / output_rate``). The state runs ahead of the last sample by the
+        decimator's delay (about 4.4 ms at the default rate).
+        """
+        if n_samples < 1:
+            raise ValueError(f"n_samples: {n_samples!r} is not allowed; expected >= 1")
+        target_index = self.decimator.next_index + n_samples - 1
+        target_step = self.decimator.step_needed(target_index) * STAGE1 + STAGE1 // 2
+        if target_step > self.step:
+            self.run_steps(target_step - self.step)
+        k0, y = self.decimator.pop(n_samples)
+        y = self._physical_rows(y)
+        pts = []
+        while self._points and self._points[0][0] < k0 + n_samples:
+            p = self._points.popleft()
+            if p[0] >= k0:
+                pts.append(p)
+        pts = np.array(pts, float).reshape(-1, 5)
+        if pts.shape[0] != n_samples or np.any(np.diff(pts[:, 0]) != 1):
+            raise RuntimeError("internal: point samples out of step with the decimator")
+        return self._samples(k0, y, pts)
+
+    def _samples(self, k0: int, y: np.ndarray, pts: np.ndarray) -> Samples:
+        n = self.n_phys
+        nb = self.rig.bearing.balls
+        m = y.shape[0]
+        names = assemble_names(self.rig)
+        return Samples(
+            t=(k0 + np.arange(m)) / self.output_rate,
+            q=y[:, :n], v=y[:, n:2 * n], a=y[:, 2 * n:3 * n],
+            ball_loads=y[:, 3 * n:3 * n + 2 * nb].reshape(m, 2, nb),
+            bearing_force=y[:, 3 * n + 2 * nb:].reshape(m, 2, 2),
+            shaft_angle=pts[:, 1], speed=pts[:, 2], loaded_balls=pts[:, 3:5], dof_names=names)
+
+
+def assemble_names(rig: Rig) -> list[str]:
+    """DOF channel names of the physical output layout (rotor DOFs then the 4 SC DOFs)."""
+    return [f"n{i + 1}_{c}" for i in range(rig.n_nodes) for c in ("x", "y", "tx", "ty")] + \
+        ["sc1_x", "sc1_y", "sc2_x", "sc2_y"]
+
+
+def dataclass_replace_rig(system: SolverSystem, rig: Rig) -> SolverSystem:
+    """The same matrices with a rig whose bearing or unbalance values changed (no reassembly)."""
+    import dataclasses
+
+    model = dataclasses.replace(system.model, rig=rig)
+    return dataclasses.replace(system, model=model)

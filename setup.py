@@ -1,0 +1,32 @@
+"""ament_python package rotor_twin (colcon build), also installable with pip (see README)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "rotor_twin"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*")),
+        ("share/" + package_name + "/msg_docs", glob("msg_docs/*.md")),
+    ],
+    # config travels as package data too, for `pip install -e .` (no data files installed)
+    package_data={package_name: []},
+    install_requires=["setuptools", "numpy", "scipy", "numba", "pyyaml"],
+    zip_safe=True,
+    maintainer="rotor_twin developers",
+    maintainer_email="rotor-twin@example.org",
+    description="Digital twin of the combined-support rotor-bearing rig of Li et al. 2025",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "rotor-twin = rotor_twin.cli:main",
+        ],
+    },
+)
