@@ -23,7 +23,6 @@ setup(
     maintainer_email="rotor-twin@example.org",
     description="Digital twin of the combined-support rotor-bearing rig of Li et al. 2025",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "rotor-twin = rotor_twin.cli:main",

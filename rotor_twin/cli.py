@@ -1,0 +1,317 @@
+"""The ``rotor-twin`` command: modal, simulate, runup, calibrate, bench.
+
+Thin over :mod:`rotor_twin.core` and :mod:`rotor_twin.studies`. With ``--json`` each command prints
+one JSON object on stdout (SI units, plus ``rig``: what is needed to rebuild the rotor); progress
+goes to stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import statistics
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .core.rig import RigConfigError, load_rig, rig_summary
+
+
+class Progress:
+    """A one-line progress bar on stderr (silent when stderr is not a terminal, unless forced)."""
+
+    def __init__(self, label: str, enabled: bool | None = None):
+        self.label = label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.t0 = time.perf_counter()
+        self.last = -1.0
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled or (fraction - self.last < 0.01 and fraction < 1.0):
+            return
+        self.last = fraction
+        n = int(30 * fraction)
+        el = time.perf_counter() - self.t0
+        sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {fraction:6.1%} {el:6.1f} s")
+        if fraction >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _rig(args):
+    rig = load_rig(args.rig) if args.rig else load_rig()
+    if getattr(args, "clearance_um", None) is not None:
+        rig = rig.with_values(clearance=args.clearance_um * 1e-6)
+    return rig
+
+
+def _emit(args, payload: dict, text: str) -> None:
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(text)
+
+
+def cmd_modal(args) -> int:
+    from .core import linear
+    from .core.fe import assemble
+
+    rig = _rig(args)
+    model = assemble(rig, args.support)
+    res = linear.natural_frequencies(model, 0.0, bearing_stiffness=args.bearing_stiffness)
+    pairs, horiz, vert = linear.pair_frequencies(res, 8)
+    crit = linear.critical_speed(model, bearing_stiffness=args.bearing_stiffness) * 30 / math.pi
+    payload = {"support": args.support, "frequencies_hz": pairs, "frequencies_horizontal_hz": horiz,
+               "frequencies_vertical_hz": vert, "critical_speed_rpm": crit,
+               "bearings": ("linearised about the static equilibrium under gravity"
+                            if args.bearing_stiffness is None else f"isotropic {args.bearing_stiffness:g} N/m"),
+               "rig": rig_summary(rig)}
+    lines = [f"support {args.support}; natural frequencies at rest (Hz, horizontal / vertical):"]
+    lines += [f"  {i + 1}: {h:9.2f} / {v:9.2f}" for i, (h, v) in enumerate(zip(horiz, vert))]
+    lines.append(f"first forward critical speed: {crit:.1f} rpm")
+    _emit(args, payload, "\n".join(lines))
+    return 0
+
+
+class NpzStream:
+    """Write samples to an .npz as they come: one (n, channels) float64 array, streamed."""
+
+    def __init__(self, path: Path, n_total: int, channels: list[str], meta: dict):
+        self.zf = zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+        self.fh = self.zf.open("samples.npy", "w", force_zip64=True)
+        np.lib.format.write_array_header_2_0(
+            self.fh, {"descr": "<f8", "fortran_order": False, "shape": (n_total, len(channels))})
+        self.channels, self.meta, self.n_total, self.rows = channels, meta, n_total, 0
+
+    def __call__(self, s) -> None:
+        nr = s.q.shape[1]
+        block = np.column_stack([s.t, s.speed, s.shaft_angle, s.q[:, :nr], s.bearing_force.reshape(len(s), -1),
+                                 s.ball_loads.reshape(len(s), -1), s.loaded_balls])
+        self.fh.write(np.ascontiguousarray(block, dtype="<f8").tobytes())
+        self.rows += len(s)
+
+    def close(self) -> None:
+        self.fh.close()
+        for name, arr in (("channels", np.array(self.channels)), ("meta_json", np.array(json.dumps(self.meta)))):
+            with self.zf.open(name + ".npy", "w") as fh:
+                np.lib.format.write_array(fh, arr)
+        self.zf.close()
+
+
+def _channels(rig, dof_names):
+    nb = rig.bearing.balls
+    return (["t_s", "speed_rad_s", "shaft_angle_rad"] + [f"{n}_m" for n in dof_names]
+            + ["bearing1_fx_n", "bearing1_fy_n", "bearing2_fx_n", "bearing2_fy_n"]
+            + [f"bearing{b + 1}_ball{j + 1}_load_n" for b in range(2) for j in range(nb)]
+            + ["bearing1_loaded_balls", "bearing2_loaded_balls"])
+
+
+def cmd_simulate(args) -> int:
+    from .core.solver import Simulation, SolverDivergence, assemble_names
+    from .studies import run_for, summarize
+
+    rig = _rig(args)
+    kwargs = {"dt": args.dt} if args.dt else {}
+    sim = Simulation(rig, args.support, speed_rpm=args.speed_rpm, reduced=args.reduced, **kwargs)
+    n_total = int(round(args.duration * sim.output_rate))
+    sink = None
+    if args.out:
+        sink = NpzStream(Path(args.out), n_total, _channels(rig, assemble_names(rig)),
+                         {"rig": rig_summary(rig), "support": args.support, "speed_rpm": args.speed_rpm,
+                          "dt_s": sim.dt, "output_rate_hz": sim.output_rate, "reduced": args.reduced})
+    try:
+        last, max_load, wall = run_for(sim, args.duration, sink=sink, progress=Progress("simulate"))
+    except SolverDivergence as exc:
+        print(f"rotor-twin simulate: {exc}", file=sys.stderr)
+        return 3
+    finally:
+        if sink:
+            sink.close()
+    summary = summarize(sim, last, max_load)
+    steps = sim.stats[3]
+    payload = {"support": args.support, "speed_rpm": args.speed_rpm, "duration_s": args.duration,
+               "dt_s": sim.dt, "model": "reduced" if args.reduced else "full",
+               "clearance_m": rig.bearing.clearance, **summary,
+               "newton_iterations_per_step": float(sim.stats[0] / max(steps, 1)),
+               "newton_iterations_max": int(sim.stats[1]),
+               "wall_s": wall, "speed_factor": args.duration / wall, "rig": rig_summary(rig)}
+    if args.out:
+        payload["out"] = str(args.out)
+    d = summary["nodes"]["disk"]
+    text = (f"{args.support} support, {args.speed_rpm:g} rpm, {args.duration:g} s simulated in {wall:.2f} s "
+            f"(speed factor {args.duration / wall:.2f})\n"
+            f"disk orbit p-p x {d['orbit_pp_m'][0] * 1e6:.2f} um, y {d['orbit_pp_m'][1] * 1e6:.2f} um; "
+            f"1X y {d['orders_amplitude_m']['y']['1X'] * 1e6:.2f} um, 2X y {d['orders_amplitude_m']['y']['2X'] * 1e6:.3f} um\n"
+            f"max ball load {max_load:.1f} N; Newton iterations per step {payload['newton_iterations_per_step']:.2f}")
+    _emit(args, payload, text)
+    return 0
+
+
+def cmd_runup(args) -> int:
+    from .studies import runup
+
+    rig = _rig(args)
+    r = runup(rig, args.support, args.from_rpm, args.to_rpm, reduced=args.reduced, progress=Progress("runup"))
+    payload = {"support": args.support, "speeds_rpm": r.speeds_rpm.tolist(), "amplitude_m": r.amplitude_m.tolist(),
+               "peak_rpm": r.peak_rpm, "peak_amplitude_m": r.peak_amplitude_m, "method": r.method,
+               "amplitude": "disk orbit major semi-axis about its mean, steady state",
+               "rig": rig_summary(rig)}
+    _emit(args, payload, f"{args.support}: peak at {r.peak_rpm:.1f} rpm, amplitude {r.peak_amplitude_m * 1e6:.2f} um "
+                         f"({len(r.speeds_rpm)} steady states; {r.method})")
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from .studies import calibrate_disk_mass
+
+    rig = _rig(args)
+    mass, hist = calibrate_disk_mass(rig, args.target_rpm, progress=Progress("calibrate"))
+    payload = {"disk_mass_kg": mass, "target_rpm": args.target_rpm, "iterations": hist,
+               "rig": rig_summary(rig.with_values(disk_mass=mass))}
+    _emit(args, payload, f"disk mass {mass:.4f} kg puts the bearing-only run-up peak at {hist[-1]['peak_rpm']:.1f} rpm "
+                         f"(target {args.target_rpm:g}); set disk.mass_kg in the rig file")
+    return 0
+
+
+def _bench_case(rig, support: str, reduced: bool, seconds: float, repeats: int) -> dict:
+    from .core.solver import Simulation
+
+    sim = Simulation(rig, support, speed_rpm=2375.0, reduced=reduced)
+    sim.advance(int(sim.output_rate))              # compile, settle the contacts
+    factors, per_step = [], []
+    for _ in range(repeats):
+        st = sim.stats.copy()
+        t0 = time.perf_counter()
+        for _ in range(int(seconds * sim.output_rate) // 256):
+            sim.advance(256)
+        wall = time.perf_counter() - t0
+        steps = sim.stats[3] - st[3]
+        factors.append(steps * sim.dt / wall)
+        per_step.append(wall / steps * 1e6)
+    return {"model": "reduced" if reduced else "full", "support": support, "dt_s": sim.dt,
+            "dofs": int(sim.system.n), "speed_factor": statistics.median(factors),
+            "speed_factor_min": min(factors), "speed_factor_max": max(factors),
+            "us_per_step": statistics.median(per_step), "repeats": repeats, "seconds_each": seconds,
+            "newton_iterations_per_step": float(sim.stats[0] / sim.stats[3]),
+            "speed_rpm": 2375.0, "clearance_m": rig.bearing.clearance}
+
+
+def cmd_bench(args) -> int:
+    rig = _rig(args)
+    cases = []
+    prog = Progress("bench")
+    combos = [(m, s) for m in (False, True) for s in ("bearing", "combined")]
+    for i, (reduced, support) in enumerate(combos):
+        cases.append(_bench_case(rig, support, reduced, args.seconds, args.repeats))
+        prog((i + 1) / len(combos))
+    payload = {"cases": cases, "cpu": os.cpu_count(), "rig": rig_summary(rig)}
+    if args.memory_seconds:
+        payload["memory"] = _memory_case(rig, args.memory_seconds)
+    text = "\n".join(f"{c['model']:8s} {c['support']:9s} dofs {c['dofs']:3d}  speed factor {c['speed_factor']:6.2f} "
+                     f"(min {c['speed_factor_min']:.2f}, max {c['speed_factor_max']:.2f})  {c['us_per_step']:.3f} us/step"
+                     for c in cases)
+    if "memory" in payload:
+        m = payload["memory"]
+        text += f"\nmemory: {m['simulated_s']:g} s simulated, peak RSS {m['peak_rss_mb']:.0f} MB"
+    _emit(args, payload, text)
+    return 0
+
+
+def _memory_case(rig, seconds: float) -> dict:
+    """Peak RSS of a streaming run of ``seconds`` (reduced model, in this process)."""
+    from .core.solver import Simulation
+    from .studies import run_for
+
+    sim = Simulation(rig, "combined", speed_rpm=2375.0, reduced=True)
+    run_for(sim, seconds, progress=Progress("memory"))
+    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"simulated_s": seconds, "peak_rss_mb": rss_kb / 1024.0, "model": "reduced", "support": "combined"}
+
+
+def _positive(kind):
+    def conv(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not v > 0 or not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; must be > 0")
+        return v
+    return conv
+
+
+def _nonneg(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v >= 0 or not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; must be >= 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rotor-twin", description=__doc__.splitlines()[0])
+    p.add_argument("--rig", help="rig YAML file (default: config/rig.yaml of the package)")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp, support=True):
+        sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+        if support:
+            sp.add_argument("--support", choices=["bearing", "combined"], default="bearing")
+
+    sp = sub.add_parser("modal", help="natural frequencies at rest and first forward critical speed")
+    common(sp)
+    sp.add_argument("--bearing-stiffness", type=_positive(float), metavar="N_PER_M",
+                    help="isotropic linear bearing stiffness instead of the Hertz bearings linearised under gravity")
+    sp.set_defaults(func=cmd_modal)
+
+    sp = sub.add_parser("simulate", help="nonlinear run at constant speed")
+    common(sp)
+    sp.add_argument("--speed-rpm", type=_nonneg, required=True)
+    sp.add_argument("--duration", type=_positive(float), required=True, metavar="T_S")
+    sp.add_argument("--clearance-um", type=_nonneg)
+    sp.add_argument("--dt", type=_positive(float), help="solver step in s (1/(2048*81*k) for whole k)")
+    sp.add_argument("--reduced", action="store_true", help="Craig-Bampton reduced model")
+    sp.add_argument("--out", metavar="FILE.npz", help="write every output sample (2048 Hz) to an .npz")
+    sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("runup", help="steady-state amplitude against speed and its peak")
+    common(sp)
+    sp.add_argument("--from-rpm", type=_positive(float), required=True)
+    sp.add_argument("--to-rpm", type=_positive(float), required=True)
+    sp.add_argument("--clearance-um", type=_nonneg)
+    sp.add_argument("--reduced", action="store_true")
+    sp.set_defaults(func=cmd_runup)
+
+    sp = sub.add_parser("calibrate", help="disk mass for the bearing-only peak at the paper's 2375 rpm")
+    common(sp, support=False)
+    sp.add_argument("--target-rpm", type=_positive(float), default=2375.0)
+    sp.set_defaults(func=cmd_calibrate)
+
+    sp = sub.add_parser("bench", help="speed factor of the solver, full and reduced, both supports")
+    common(sp, support=False)
+    sp.add_argument("--seconds", type=_positive(float), default=2.0, help="simulated seconds per repeat")
+    sp.add_argument("--repeats", type=int, default=3)
+    sp.add_argument("--memory-seconds", type=_nonneg, default=0.0,
+                    help="also measure peak memory of a streaming run this long (e.g. 60)")
+    sp.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (RigConfigError, ValueError) as exc:
+        print(f"rotor-twin {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
