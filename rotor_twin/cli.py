@@ -159,7 +159,7 @@ def cmd_runup(args) -> int:
     r = runup(rig, args.support, args.from_rpm, args.to_rpm, reduced=args.reduced, progress=Progress("runup"))
     payload = {"support": args.support, "speeds_rpm": r.speeds_rpm.tolist(), "amplitude_m": r.amplitude_m.tolist(),
                "peak_rpm": r.peak_rpm, "peak_amplitude_m": r.peak_amplitude_m, "method": r.method,
-               "amplitude": "disk orbit major semi-axis about its mean, steady state",
+               "amplitude": "major semi-axis of the disk's 1X-filtered orbit, steady state",
                "rig": rig_summary(rig)}
     _emit(args, payload, f"{args.support}: peak at {r.peak_rpm:.1f} rpm, amplitude {r.peak_amplitude_m * 1e6:.2f} um "
                          f"({len(r.speeds_rpm)} steady states; {r.method})")

@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .analysis.orders import order_amplitudes, orbit_major_semi_axis, orbit_peak_to_peak
+from .analysis.orders import order_amplitudes, order_ellipse, orbit_major_semi_axis, orbit_peak_to_peak
 from .core.rig import Rig
 from .core.solver import OUTPUT_RATE, Samples, Simulation
 
@@ -29,33 +29,42 @@ def _disk_orbit(sim: Simulation, s: Samples) -> tuple[np.ndarray, np.ndarray]:
     return s.q[:, d], s.q[:, d + 1]
 
 
-def steady_state(sim: Simulation, speed_rpm: float, *, window_s: float = 0.25, rel_tol: float = 1e-3,
-                 min_s: float = 0.5, max_s: float = 8.0) -> tuple[float, Samples]:
-    """Run at constant ``speed_rpm`` until the disk amplitude settles.
+def beat_period(rig: Rig, speed_rpm: float) -> float:
+    """Period (s) of the slow modulation between the varying-compliance frequency and the nearest
+    shaft harmonic, ``1 / (|N r_c - k| f_r)`` (inf when they coincide).
 
-    The amplitude (orbit major semi-axis about the mean, m) over consecutive windows of
-    ``window_s`` (rounded to whole revolutions) must agree within ``rel_tol`` twice running,
-    after at least ``min_s``; a response that never settles (quasi-periodic, chaotic) stops at
-    ``max_s`` and the last window's amplitude is returned. Continues from the simulation's state.
+    With the paper's cage ratio 7 w_c = 2.011 w: the response beats at 0.011 f_r (2.2 s at
+    2375 rpm), so a steady amplitude is a mean over whole beat periods.
+    """
+    x = rig.bearing.balls * rig.bearing.cage_speed_ratio
+    d = abs(x - round(x)) * speed_rpm / 60.0
+    return math.inf if d == 0 else 1.0 / d
 
-    Returns (amplitude in m, samples of the last window).
+
+def steady_state(sim: Simulation, speed_rpm: float, *, settle_s: float = 1.5, min_window_s: float = 0.5,
+                 max_window_s: float = 8.0) -> tuple[float, Samples]:
+    """Steady 1X amplitude of the disk at constant ``speed_rpm``.
+
+    Runs ``settle_s`` (transients decay as exp(-xi w t): e^-15 at the first mode), then fits the
+    1X order over a window of one beat period (:func:`beat_period`), at least ``min_window_s``
+    (a whole number of beat periods if that is shorter) and at most ``max_window_s``, so that the
+    slow modulation averages out. The amplitude is the major semi-axis of the disk's 1X-filtered
+    orbit (m; the synchronous response of a Bode plot). Continues from the simulation's state.
+
+    Returns (amplitude in m, samples of the window).
     """
     sim.set_speed(speed_rpm)
-    f_rot = max(speed_rpm / 60.0, 1.0)
-    n = max(16, int(round(round(window_s * f_rot) / f_rot * sim.output_rate)))
-    t0 = sim.next_sample_time
-    prev, agree = None, 0
-    while True:
-        s = sim.advance(n)
-        amp = orbit_major_semi_axis(*_disk_orbit(sim, s))
-        elapsed = sim.next_sample_time - t0
-        if prev is not None and abs(amp - prev) <= rel_tol * max(amp, 1e-12):
-            agree += 1
-        else:
-            agree = 0
-        prev = amp
-        if (agree >= 2 and elapsed >= min_s) or elapsed >= max_s:
-            return amp, s
+    tb = beat_period(sim.rig, speed_rpm)
+    window = tb * max(1, math.ceil(min_window_s / tb)) if tb <= max_window_s else max(min_window_s, 1.0)
+    n_settle = int(round(settle_s * sim.output_rate))
+    if n_settle:
+        while n_settle > 0:
+            k = min(n_settle, 2048)
+            sim.advance(k)
+            n_settle -= k
+    s = sim.advance(max(16, int(round(window * sim.output_rate))))
+    amp = order_ellipse(*_disk_orbit(sim, s), s.shaft_angle, 1.0)["major"]
+    return amp, s
 
 
 @dataclass(frozen=True)
@@ -74,12 +83,12 @@ def runup(rig: Rig, support: str, from_rpm: float, to_rpm: float, *, coarse_step
           progress: Progress | None = None, **sim_kwargs) -> RunupResult:
     """Steady-state run-up curve of the disk amplitude and its peak.
 
-    Method: steady states (stepped sine, each continuing from the previous state) on a grid of
+    Method: steady states (:func:`steady_state`, stepped sine, each continuing from the previous state) on a grid of
     relative step ``coarse_step`` from ``from_rpm`` to ``to_rpm``; around the largest amplitude a
     fine grid of relative step ``fine_step`` over +-``fine_span``; the peak speed is the vertex of
     a parabola through the largest fine point and its two neighbours. With the default 0.5 %
     fine step the vertex lies within 0.3 % of the true peak for any smooth resonance peak wider
-    than about 2 % (the rig's is about 8 % at 4 % damping); the amplitudes settle to 1e-3.
+    than about 2 % (the rig's is about 8 % at 4 % damping), given amplitudes steady to about 1e-3.
     """
     if not 0 < from_rpm < to_rpm:
         raise ValueError(f"speeds: from {from_rpm!r} to {to_rpm!r} rpm is not allowed; need 0 < from < to")

@@ -171,10 +171,10 @@ def test_missing_file(tmp_path):
 
 def test_bearing_at_disk_node():
     msg = load_error(default_rig_path(), overrides={"bearings": {"nodes": [4, 8]}})
-    # The conflict is between two keys; the message names the disk's node (1-based 8) and
-    # that it is a bearing node.
+
+
     assert "bearings.nodes" in msg or "disk.node" in msg, msg
-    assert_names(msg, "8", "bearing node")
+    assert_names(msg, "bearings.nodes", "[4, 8]", "disk node 8")
 
 
 def test_bearing_nodes_malformed():
@@ -202,16 +202,13 @@ def test_with_values_validation(default_rig):
         with pytest.raises(RigConfigError) as exc:
             default_rig.with_values(clearance=bad)
         assert_names(str(exc.value), "clearance", repr(bad))
-    with pytest.raises(RigConfigError, match="disk.mass"):
+    with pytest.raises(RigConfigError, match="disk mass"):
         default_rig.with_values(disk_mass=0.0)
     with pytest.raises(RigConfigError, match="gravity"):
         default_rig.with_values(gravity=-9.8)
     assert default_rig.with_values(gravity=0.0).gravity == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="core bug: Rig.with_values allows a clearance up to 1e-3 m "
-                   "(rig.py with_values, _check_range(..., 0.0, 1e-3)) while load_rig allows "
-                   "clearance_um only up to 100 (1e-4 m)")
 def test_with_values_clearance_range_matches_loader(default_rig):
     # 500 um is rejected by the loader (test_clearance_out_of_range); with_values should agree.
     with pytest.raises(RigConfigError):
@@ -222,8 +219,11 @@ def test_with_values_disk_mass_scales_inertias(default_rig):
     m = default_rig.disk.mass
     rig = default_rig.with_values(disk_mass=2 * m)
     assert rig.disk.mass == 2 * m
-    assert rig.disk.Id == pytest.approx(2 * default_rig.disk.Id, rel=1e-12)
+    # same as a rig file with that mass: same diameters, twice the thickness
+    from_file = load_rig(default_rig_path(), overrides={"disk": {"mass_kg": 2 * m}})
+    assert rig.disk.Id == pytest.approx(from_file.disk.Id, rel=1e-12)
     assert rig.disk.Ip == pytest.approx(2 * default_rig.disk.Ip, rel=1e-12)
+    assert rig.disk.thickness == pytest.approx(2 * default_rig.disk.thickness, rel=1e-12)
     assert rig.disk.node == default_rig.disk.node
     assert rig.disk.unbalance == default_rig.disk.unbalance
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["order_amplitudes", "orbit_peak_to_peak", "orbit_major_semi_axis"]
+__all__ = ["order_amplitudes", "order_ellipse", "orbit_peak_to_peak", "orbit_major_semi_axis"]
 
 
 def order_amplitudes(signal: np.ndarray, shaft_angle: np.ndarray,
@@ -51,6 +51,20 @@ def order_amplitudes(signal: np.ndarray, shaft_angle: np.ndarray,
     amp = np.hypot(a, b).T
     phase = np.arctan2(-b, a).T
     return (amp[0], phase[0]) if one else (amp, phase)
+
+
+def order_ellipse(x: np.ndarray, y: np.ndarray, shaft_angle: np.ndarray, order: float = 1.0) -> dict:
+    """Filtered orbit of one order: its ellipse and forward/backward circles.
+
+    Returns {'major', 'minor', 'forward', 'backward'} in the units of x and y: the semi-axes of the
+    order-filtered orbit and the radii of its forward (x toward y) and backward components,
+    ``major = forward + backward``, ``minor = |forward - backward|``.
+    """
+    amp, ph = order_amplitudes(np.column_stack([x, y]), shaft_angle, (order,))
+    X, Y = amp[0, 0] * np.exp(1j * ph[0, 0]), amp[1, 0] * np.exp(1j * ph[1, 0])
+    fwd, bwd = abs(X + 1j * Y) / 2, abs(X - 1j * Y) / 2
+    return {"major": float(fwd + bwd), "minor": float(abs(fwd - bwd)), "forward": float(fwd),
+            "backward": float(bwd)}
 
 
 def orbit_peak_to_peak(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:

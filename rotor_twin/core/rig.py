@@ -65,7 +65,8 @@ class Disk:
     """Rigid disk at a shaft node.
 
     node is 0-based; mass in kg; diametral (Id) and polar (Ip) inertia in kg m^2; unbalance
-    m*e in kg m at angle ``unbalance_phase`` (rad) from +x at shaft angle 0.
+    m*e in kg m at angle ``unbalance_phase`` (rad) from +x at shaft angle 0; thickness in m of the
+    uniform annular disk that has this mass and these inertias.
     """
 
     node: int
@@ -74,6 +75,7 @@ class Disk:
     Ip: float
     unbalance: float
     unbalance_phase: float = 0.0
+    thickness: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -161,24 +163,26 @@ class Rig:
                     gravity: float | None = None, disk_mass: float | None = None) -> "Rig":
         """Return a copy with the commonly varied values changed (SI units).
 
-        A changed disk mass scales both inertias with it (same disk geometry and density, so the
-        thickness scales); this is how the disk mass is calibrated.
+        A changed disk mass keeps the disk's diameters and density, so its thickness scales with
+        the mass: Ip scales with it, Id = Ip / 2 + m t^2 / 12 follows (as if the rig file had said
+        that mass); this is how the disk mass is calibrated.
         """
         rig = self
         if clearance is not None:
-            _check_range("bearing.clearance", clearance, 0.0, 1e-3)
+            _check_range("clearance (m)", clearance, 0.0, 1e-4)
             rig = dataclasses.replace(rig, bearing=dataclasses.replace(rig.bearing, clearance=clearance))
         if unbalance is not None:
-            _check_range("disk.unbalance", unbalance, 0.0, 1.0)
+            _check_range("unbalance (kg m)", unbalance, 0.0, 1.0)
             rig = dataclasses.replace(rig, disk=dataclasses.replace(rig.disk, unbalance=unbalance))
         if gravity is not None:
-            _check_range("gravity", gravity, 0.0, 100.0)
+            _check_range("gravity (m/s^2)", gravity, 0.0, 100.0)
             rig = dataclasses.replace(rig, gravity=gravity)
         if disk_mass is not None:
-            _check_range("disk.mass", disk_mass, 1e-6, 1e4, low_open=True)
+            _check_range("disk mass (kg)", disk_mass, 0.0, 1e4, low_open=True)
             s = disk_mass / rig.disk.mass
+            t, Ip = rig.disk.thickness * s, rig.disk.Ip * s
             rig = dataclasses.replace(rig, disk=dataclasses.replace(
-                rig.disk, mass=disk_mass, Id=rig.disk.Id * s, Ip=rig.disk.Ip * s))
+                rig.disk, mass=disk_mass, Id=Ip / 2.0 + disk_mass * t * t / 12.0, Ip=Ip, thickness=t))
         return rig
 
 
@@ -384,7 +388,7 @@ def _parse(data: Any, path: Path) -> Rig:
     unbalance = s.number("unbalance_g_mm", 0.0, 1e6) * 1e-6
     phase = math.radians(s.number("unbalance_phase_deg", -360.0, 360.0, default=0.0))
     s.finish()
-    disk = Disk(node, mass, Id, Ip, unbalance, phase)
+    disk = Disk(node, mass, Id, Ip, unbalance, phase, thickness)
 
     s = top.section("bearings")
     nodes_raw = s.raw("nodes")
@@ -395,7 +399,8 @@ def _parse(data: Any, path: Path) -> Rig:
                              f"node numbers in [1, {n_nodes}]")
     bearing_nodes = tuple(int(n) - 1 for n in nodes_raw)
     if disk.node in bearing_nodes:
-        raise RigConfigError(f"disk.node: {disk.node + 1} is a bearing node; the disk needs a node of its own")
+        raise RigConfigError(f"bearings.nodes: {nodes_raw!r} includes the disk node {disk.node + 1}; "
+                             "the disk needs a node of its own")
     kb = s.number("hertz_stiffness_n_m15", 1e6, 1e13)
     balls = s.integer("balls", 3, 64)
     r_in = s.number("inner_race_diameter_mm", 0.0, 2e3, low_open=True) * 1e-3
