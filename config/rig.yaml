@@ -25,9 +25,11 @@ shaft:
 
 disk:
   node: 8                     # paper Fig. 8b: mid-span between the bearings (z = 502 mm)
-  # Calibrated (DESIGN 3.5, the one unknown fitted): the bearing-only nonlinear run-up peaks at
-  # the paper's 2375 rpm. Re-run `rotor-twin calibrate` after changing anything else.
-  mass_kg: 5.0
+  # Calibrated (DESIGN 3.5, the one unknown fitted): with 4.818 kg the bearing-only nonlinear
+  # run-up (`rotor-twin runup`, full model) peaks at the paper's 2375 rpm (2375.2 found by
+  # `rotor-twin calibrate`: 5.0 kg -> 2343.6 rpm, 4.869 -> 2366.3, 4.818 -> 2375.2). Re-run the
+  # calibration after changing anything else in this file.
+  mass_kg: 4.818
   outer_diameter_mm: 180      # assumed (paper gives no disk size): sets Id, Ip of a uniform disk
   unbalance_g_mm: 50          # assumed (paper gives no unbalance): 1 g at 50 mm radius
   unbalance_phase_deg: 0

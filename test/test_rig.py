@@ -67,7 +67,7 @@ def test_default_rig(default_rig):
     assert rig.bearing.clearance == pytest.approx(1e-5, rel=1e-12)
     assert rig.bearing.cage_speed_ratio == pytest.approx(25 / 87, rel=1e-12)
     assert rig.bearing.balls == 7
-    assert rig.disk.mass == 5.0
+    assert 4.0 < rig.disk.mass < 6.0   # calibrated (config/rig.yaml), not a paper value
     assert rig.gravity == pytest.approx(9.80665)
     # SI units: element lengths and diameters in m.
     assert rig.elements[0].length == pytest.approx(0.025) and rig.elements[0].outer_diameter == pytest.approx(0.021)

@@ -212,7 +212,7 @@ class Simulation:
 
     def __init__(self, rig: Rig, support: "str | Support" = "bearing", *, speed_rpm: float = 0.0,
                  dt: float = DEFAULT_DT, output_rate: float = OUTPUT_RATE, reduced: bool = False,
-                 reduction_cutoff_hz: float = 3000.0, refactor_tol: float = 0.5,
+                 reduction_cutoff_hz: float = 10000.0, refactor_tol: float = 0.5,
                  newton_tol: float = 1e-10, newton_max_iter: int = 30,
                  linear_bearing_stiffness: float | None = None, rayleigh: tuple[float, float] | None = None):
         steps = output_rate * dt
