@@ -253,3 +253,16 @@ def test_core_and_analysis_import_without_ros():
             "bad = [m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.split('.')[0].endswith('_msgs')]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("support", ["bearing", "combined"])
+@pytest.mark.parametrize("reduced", [False, True])
+def test_modal_and_dense_propagators_agree(rig, support, reduced):
+    """The eigenbasis propagator is the same Newmark recurrence as the dense matrix product."""
+    a = Simulation(rig, support, speed_rpm=2375.0, reduced=reduced, propagator="modal")
+    b = Simulation(rig, support, speed_rpm=2375.0, reduced=reduced, propagator="dense")
+    sa, sb = a.advance(1024), b.advance(1024)
+    # the modal basis carries roundoff times its eigenvector condition (~3e4): 1e-7 of the motion
+    scale = np.ptp(sb.q, axis=0).max()
+    np.testing.assert_allclose(sa.q, sb.q, rtol=0, atol=1e-7 * scale)
+    np.testing.assert_allclose(sa.ball_loads, sb.ball_loads, rtol=0, atol=1e-6 * sb.ball_loads.max())

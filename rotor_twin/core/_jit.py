@@ -12,6 +12,12 @@ import numba
 CACHE = os.environ.get("ROTOR_TWIN_NUMBA_CACHE", "1") not in ("0", "false", "no")
 
 
+# For kernels whose inner loops are dot products: allow reassociation (and fused multiply-add) so
+# that LLVM can vectorise the reductions; NaN and infinity semantics stay strict, so the
+# divergence checks (isfinite) still work. Results change in the last bits only.
+REDUCE = {"reassoc", "contract"}
+
+
 def njit(*args, **kwargs):
     """numba.njit with the project's defaults (fastmath off, cache switchable)."""
     kwargs.setdefault("fastmath", False)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ._jit import njit
+from ._jit import REDUCE, njit
 
 # error codes returned by newmark_segment
 OK, NON_FINITE, PENETRATION, NEWTON = 0, 1, 2, 3
@@ -342,3 +342,222 @@ def fir_decimate(buf, h, base, step, nk, out):
             row = r0 + i
             for c in range(nch):
                 out[k, c] += hi * buf[row, c]
+
+
+@njit(fastmath=REDUCE)
+def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, k0, dt, time_par, bear_par,
+                  cos_a, sin_a, r_hist, newton_par, acc, acc_count, stage1, out, point_every, step0, points,
+                  stats, loads_now):
+    """Advance the Newmark scheme ``n_steps`` steps in the eigenbasis of its linear propagator.
+
+    The linear part of the average-acceleration recurrence, ``x' = Phi x + B (u + u')`` on the
+    scaled state x = [q, v dt/2], is diagonal in the eigenvectors of Phi: each mode advances as
+    ``xi' = lam xi + b . (u + u')`` (complex, one per conjugate pair). The inputs u are
+    [1 (weight), Fx, Fy (unbalance), f1..f4 (contact forces plus k0 r, see below)]; the 4
+    journal-minus-race displacements are ``r = Re(C xi)``. A linear spring k0 per contact
+    direction sits in the linear part (removing its rigid-body modes) and is added back to the
+    contact forces, so the physics is unchanged.
+
+    Parameters
+    ----------
+    xr, xi : (m,) real and imaginary modal state, in/out.
+    lam_r, lam_i : (m,) eigenvalues; B_r, B_i : (m, 7) input map; C_r, C_i : (4, m) output map
+        (conjugate pairs counted twice); H : (4, 4) = Re(C B[:, 3:]).
+    u_prev : (7,) inputs at the current step, in/out.
+    acc : (2 m + 7 + 2 N + 4,) stage-1 sums of [xr, xi, u, ball loads, bearing forces], in/out.
+    Other arguments as :func:`newmark_segment`.
+
+    Returns
+    -------
+    (n_out, n_points, code, step, where) as :func:`newmark_segment`.
+    """
+    m = xr.shape[0]
+    nb = cos_a.shape[0]
+    nch = acc.shape[0]
+    half = stage1 // 2
+    kb = bear_par[0]
+    r0 = bear_par[1]
+    ratio = bear_par[2]
+    max_pen = bear_par[3]
+    tol = newton_par[0]
+    max_it = int(newton_par[1])
+    phi = time_par[0]
+    w0 = time_par[1]
+    alpha = time_par[2]
+    me = time_par[4]
+    uphase = time_par[5]
+    ca = math.cos(phi + uphase)
+    sa = math.sin(phi + uphase)
+    cc = math.cos(ratio * phi)
+    sc = math.sin(ratio * phi)
+    countdown_pt = point_every - (step0 % point_every)
+    countdown_s1 = stage1 - ((step0 - half) % stage1)
+    acc_l = acc.copy()
+    pr = np.empty(m)
+    pi = np.empty(m)
+    r_lin = np.empty(4)
+    r = np.empty(4)
+    F = np.empty(4)
+    ft = np.empty(4)
+    bout = np.empty(5)
+    Jr = np.empty((4, 4))
+    R = np.empty(4)
+    dr = np.empty(4)
+    Jf = np.zeros((4, 4))
+    dmax_b = np.zeros(2)
+    loaded = np.zeros(2)
+    uk = np.empty(7)
+    n_out = 0
+    n_pts = 0
+    w_prev = w0
+    for k in range(n_steps):
+        s = step0 + k + 1
+        w1 = w0 + alpha * (k + 1) * dt
+        dphi = 0.5 * dt * (w_prev + w1)
+        phi = phi + dphi
+        w_prev = w1
+        countdown_pt -= 1
+        if countdown_pt == 0:
+            ca = math.cos(phi + uphase)
+            sa = math.sin(phi + uphase)
+            cc = math.cos(ratio * phi)
+            sc = math.sin(ratio * phi)
+        else:
+            c1, s1 = _small_rotation(dphi)
+            ca, sa = ca * c1 - sa * s1, sa * c1 + ca * s1
+            c1, s1 = _small_rotation(ratio * dphi)
+            cc, sc = cc * c1 - sc * s1, sc * c1 + cc * s1
+        fx = me * (w1 * w1 * ca - alpha * sa)
+        fy = me * (w1 * w1 * sa + alpha * ca)
+        # known inputs: weight at both ends of the step, unbalance at both ends, contacts now
+        uk[0] = 2.0
+        uk[1] = u_prev[1] + fx
+        uk[2] = u_prev[2] + fy
+        for j in range(4):
+            uk[3 + j] = u_prev[3 + j]
+        u0, u1, u2, u3, u4, u5, u6 = uk[0], uk[1], uk[2], uk[3], uk[4], uk[5], uk[6]
+        r_lin[0] = 0.0
+        r_lin[1] = 0.0
+        r_lin[2] = 0.0
+        r_lin[3] = 0.0
+        for i in range(m):
+            a_r = (lam_r[i] * xr[i] - lam_i[i] * xi[i] + B_r[i, 0] * u0 + B_r[i, 1] * u1 + B_r[i, 2] * u2
+                   + B_r[i, 3] * u3 + B_r[i, 4] * u4 + B_r[i, 5] * u5 + B_r[i, 6] * u6)
+            a_i = (lam_r[i] * xi[i] + lam_i[i] * xr[i] + B_i[i, 0] * u0 + B_i[i, 1] * u1 + B_i[i, 2] * u2
+                   + B_i[i, 3] * u3 + B_i[i, 4] * u4 + B_i[i, 5] * u5 + B_i[i, 6] * u6)
+            pr[i] = a_r
+            pi[i] = a_i
+            r_lin[0] += C_r[0, i] * a_r - C_i[0, i] * a_i
+            r_lin[1] += C_r[1, i] * a_r - C_i[1, i] * a_i
+            r_lin[2] += C_r[2, i] * a_r - C_i[2, i] * a_i
+            r_lin[3] += C_r[3, i] * a_r - C_i[3, i] * a_i
+        for c in range(4):
+            r[c] = 3.0 * r_hist[0, c] - 3.0 * r_hist[1, c] + r_hist[2, c]
+        it = 0
+        converged = False
+        while it < max_it:
+            it += 1
+            for b in range(2):
+                dmax_b[b] = hertz_bearing(r[2 * b], r[2 * b + 1], cc, sc, cos_a, sin_a, kb, r0,
+                                          loads_now[b * nb:(b + 1) * nb], bout)
+                F[2 * b] = bout[0]
+                F[2 * b + 1] = bout[1]
+                Jf[2 * b, 2 * b] = bout[2] + k0
+                Jf[2 * b, 2 * b + 1] = bout[3]
+                Jf[2 * b + 1, 2 * b] = bout[3]
+                Jf[2 * b + 1, 2 * b + 1] = bout[4] + k0
+            for i in range(4):
+                ft[i] = F[i] + k0 * r[i]
+            for i in range(4):
+                R[i] = r[i] - r_lin[i] - (H[i, 0] * ft[0] + H[i, 1] * ft[1] + H[i, 2] * ft[2] + H[i, 3] * ft[3])
+                for j in range(4):
+                    b0 = 2 * (j // 2)        # Jf is block diagonal: bearing j // 2
+                    Jr[i, j] = (1.0 if i == j else 0.0) - (H[i, b0] * Jf[b0, j] + H[i, b0 + 1] * Jf[b0 + 1, j])
+            if not solve_small(Jr, R, dr):
+                break
+            step_max = 0.0
+            for i in range(4):
+                r[i] -= dr[i]
+                if abs(dr[i]) > step_max:
+                    step_max = abs(dr[i])
+            if step_max < tol or not math.isfinite(step_max):
+                converged = math.isfinite(step_max)
+                break
+        # forces at the converged point by the last linearisation (correction below tolerance)
+        for i in range(4):
+            corr = Jf[i, 0] * dr[0] + Jf[i, 1] * dr[1] + Jf[i, 2] * dr[2] + Jf[i, 3] * dr[3]
+            ft[i] -= corr
+            F[i] = ft[i] - k0 * r[i]
+        dmax = -1e300
+        for b in range(2):
+            cnt = 0.0
+            for j in range(nb):
+                if loads_now[b * nb + j] > 0.0:
+                    cnt += 1.0
+            loaded[b] = cnt
+            d = dmax_b[b]
+            if d > dmax:
+                dmax = d
+            if d > max_pen or not math.isfinite(d):
+                time_par[0] = phi
+                acc[:] = acc_l
+                return n_out, n_pts, PENETRATION if math.isfinite(d) else NON_FINITE, s, b
+        if not converged:
+            time_par[0] = phi
+            acc[:] = acc_l
+            return n_out, n_pts, NEWTON, s, -1
+        stats[0] += it
+        if it > stats[1]:
+            stats[1] = it
+        if dmax > stats[2]:
+            stats[2] = dmax
+        stats[3] += 1
+        total = 0.0
+        f0, f1, f2, f3 = ft[0], ft[1], ft[2], ft[3]
+        for i in range(m):
+            a_r = pr[i] + B_r[i, 3] * f0 + B_r[i, 4] * f1 + B_r[i, 5] * f2 + B_r[i, 6] * f3
+            a_i = pi[i] + B_i[i, 3] * f0 + B_i[i, 4] * f1 + B_i[i, 5] * f2 + B_i[i, 6] * f3
+            xr[i] = a_r
+            xi[i] = a_i
+            acc_l[i] += a_r
+            acc_l[m + i] += a_i
+            total += a_r
+        if not math.isfinite(total):
+            time_par[0] = phi
+            acc[:] = acc_l
+            return n_out, n_pts, NON_FINITE, s, -1
+        u_prev[0] = 1.0
+        u_prev[1] = fx
+        u_prev[2] = fy
+        for j in range(4):
+            u_prev[3 + j] = ft[j]
+            r_hist[2, j] = r_hist[1, j]
+            r_hist[1, j] = r_hist[0, j]
+            r_hist[0, j] = r[j]
+        for j in range(7):
+            acc_l[2 * m + j] += u_prev[j]
+        for j in range(2 * nb):
+            acc_l[2 * m + 7 + j] += loads_now[j]
+        for j in range(4):
+            acc_l[2 * m + 7 + 2 * nb + j] += F[j]
+        acc_count[0] += 1
+        countdown_s1 -= 1
+        if countdown_s1 == 0:
+            countdown_s1 = stage1
+            inv = 1.0 / acc_count[0]
+            for i in range(nch):
+                out[n_out, i] = acc_l[i] * inv
+                acc_l[i] = 0.0
+            acc_count[0] = 0
+            n_out += 1
+        if countdown_pt == 0:
+            countdown_pt = point_every
+            points[n_pts, 0] = phi
+            points[n_pts, 1] = w1
+            points[n_pts, 2] = loaded[0]
+            points[n_pts, 3] = loaded[1]
+            n_pts += 1
+    time_par[0] = phi
+    time_par[1] = w_prev
+    acc[:] = acc_l
+    return n_out, n_pts, OK, step0 + n_steps, -1

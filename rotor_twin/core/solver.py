@@ -156,6 +156,84 @@ def _factor(system: SolverSystem, speed_ref: float, dt: float) -> _Factor:
                    Bg, gcols, W, np.ascontiguousarray(P @ W))
 
 
+SPLIT_STIFFNESS = 1.0e7   # N/m per contact direction moved into the linear part (modal kernel)
+
+
+@dataclass
+class _ModalFactor:
+    """The linear propagator of one factored speed in its eigenbasis (see kernels.modal_segment)."""
+
+    lam_r: np.ndarray
+    lam_i: np.ndarray
+    B_r: np.ndarray
+    B_i: np.ndarray
+    C_r: np.ndarray
+    C_i: np.ndarray
+    H: np.ndarray
+    to_qv: np.ndarray      # (2m, 2n): [xr, xi] -> [q, v]
+    to_a: np.ndarray       # (2m + 7, n): [xr, xi, u] -> a
+    from_x: np.ndarray     # (m, 2n) complex: [q, v] -> xi
+    to_u: np.ndarray       # (7, 3n): [q, v, a] -> u, from the equation of motion
+    U: np.ndarray          # (n, 7): u -> all forces (with the split spring)
+    kPtP: np.ndarray       # (n, n) k0 P'P
+
+    @property
+    def m(self) -> int:
+        return self.lam_r.shape[0]
+
+
+def _modal_factor(system: SolverSystem, speed_ref: float, dt: float) -> _ModalFactor:
+    n = system.n
+    P = np.zeros((4, n))
+    for i in range(4):
+        P[i, system.ishaft[i]] = 1.0
+        if system.isc[i] >= 0:
+            P[i, system.isc[i]] = -1.0
+    k0 = SPLIT_STIFFNESS
+    M, C, G = system.M, system.C, system.G
+    Kt = system.stiffness(speed_ref) + k0 * (P.T @ P)
+    Ce = C + speed_ref * G
+    S = Kt + (2.0 / dt) * Ce + (4.0 / dt**2) * M
+    Sinv = np.linalg.inv(S)
+    Aq, Av = Sinv @ (-2.0 * Kt), Sinv @ ((4.0 / dt) * M)
+    h = dt / 2.0                      # scaled state x = [q, h v]: entries of one order
+    I = np.eye(n)
+    Phi = np.block([[I + Aq, Av / h], [Aq, (2.0 / dt) * Av - I]])
+    lam, V = np.linalg.eig(Phi)
+    Vi = np.linalg.inv(V)
+    tiny = 1e-12 * np.abs(lam)
+    real = np.abs(lam.imag) <= tiny
+    pos = lam.imag > tiny
+    if 2 * np.count_nonzero(pos) + np.count_nonzero(real) != 2 * n:
+        raise RuntimeError("internal: propagator eigenvalues do not pair up")
+    rep = np.flatnonzero(real | pos)
+    w = np.where(real[rep], 1.0, 2.0)
+    Vr, Vir = V[:, rep] * w, Vi[rep]
+    U = np.column_stack([system.gravity, system.unb_x, system.unb_y, P.T])
+    Bx = np.vstack([Sinv, Sinv])      # q and h v parts of the input map
+    B = Vir @ Bx @ U
+    Cm = np.hstack([P, np.zeros((4, n))]) @ Vr
+    H = np.real(Cm @ B[:, 3:])
+    # rows of [xr, xi] -> [q, v]: x = Re(Vr xi) = Vr.real xr - Vr.imag xi
+    to_x = np.vstack([Vr.real.T, -Vr.imag.T])          # (2m, 2n)
+    to_qv = to_x.copy()
+    to_qv[:, n:] /= h
+    Minv = np.linalg.inv(M)
+    # a = M^-1 (U u - Ce v - Kt q)
+    to_a = np.vstack([-(to_qv[:, :n] @ Kt.T + to_qv[:, n:] @ Ce.T) @ Minv.T, U.T @ Minv.T])
+    if system.T is None and system.model.n_dof < n:   # idle SC DOFs of bearing-only: exactly zero
+        idle = np.arange(system.model.n_dof, n)
+        to_qv[:, idle] = to_qv[:, n + idle] = 0.0
+        to_a[:, idle] = 0.0
+    scale = np.ones(2 * n)
+    scale[n:] = h
+    from_x = Vir * scale[None, :]
+    return _ModalFactor(np.ascontiguousarray(lam[rep].real), np.ascontiguousarray(lam[rep].imag),
+                        np.ascontiguousarray(B.real), np.ascontiguousarray(B.imag),
+                        np.ascontiguousarray(Cm.real), np.ascontiguousarray(Cm.imag), np.ascontiguousarray(H),
+                        to_qv, to_a, from_x, np.linalg.pinv(U) @ np.hstack([Kt, Ce, M]), U, k0 * (P.T @ P))
+
+
 @dataclass
 class Samples:
     """Output samples at the output rate, physical layout of the combined model.
@@ -208,13 +286,18 @@ class Simulation:
         (the linear model of the validation tests; no clearance, no varying compliance).
     rayleigh : (a, b), optional
         Rotor damping C = a M + b K; default fitted from the rig (fixed for the whole run).
+    propagator : 'modal' or 'dense'
+        How the linear part of each step is computed: in the eigenbasis of the Newmark propagator
+        (default, fewer operations) or as a dense matrix product; the two agree to roundoff
+        (``test/test_solver.py``).
     """
 
     def __init__(self, rig: Rig, support: "str | Support" = "bearing", *, speed_rpm: float = 0.0,
                  dt: float = DEFAULT_DT, output_rate: float = OUTPUT_RATE, reduced: bool = False,
                  reduction_cutoff_hz: float = 10000.0, refactor_tol: float = 0.5,
                  newton_tol: float = 1e-10, newton_max_iter: int = 30,
-                 linear_bearing_stiffness: float | None = None, rayleigh: tuple[float, float] | None = None):
+                 linear_bearing_stiffness: float | None = None, rayleigh: tuple[float, float] | None = None,
+                 propagator: str = "modal"):
         steps = output_rate * dt
         self.steps_per_sample = int(round(1.0 / steps))
         if self.steps_per_sample < STAGE1 or abs(self.steps_per_sample * dt * output_rate - 1.0) > 1e-9 \
@@ -228,6 +311,9 @@ class Simulation:
         self.reduction_cutoff_hz = reduction_cutoff_hz
         self.refactor_tol = refactor_tol
         self.newton = np.array([newton_tol, float(newton_max_iter)])
+        if propagator not in ("modal", "dense"):
+            raise ValueError(f"propagator: {propagator!r} is not allowed; expected 'modal' or 'dense'")
+        self.propagator = propagator
         from .linear import rayleigh_fit
 
         # rotor damping fixed for the whole run (the paper has one C_r for both supports)
@@ -479,11 +565,16 @@ class Simulation:
         self._set_state(c, v)
 
     # --- stepping -----------------------------------------------------------------------------
-    def _get_factor(self, speed_ref: float) -> _Factor:
-        key = round(speed_ref, 9)
+    def _get_factor(self, speed_ref: float, ramping: bool = False):
+        # during a ramp the factors change every refactor_tol: the dense one is cheaper to build
+        # (an inverse) than the modal one (an eigendecomposition), and it corrects the gyroscopic
+        # term for the speed deviation within the segment
+        kind = "dense" if ramping else self.propagator
+        key = (kind, round(speed_ref, 9))
         f = self._factors.get(key)
         if f is None:
-            f = _factor(self.system, speed_ref, self.dt)
+            build = _modal_factor if kind == "modal" else _factor
+            f = build(self.system, speed_ref, self.dt)
             self._factors[key] = f
             if len(self._factors) > 8:
                 self._factors.popitem(last=False)
@@ -509,7 +600,7 @@ class Simulation:
                     alpha = (self.target_speed - w0) / (seg * self.dt)
             else:
                 alpha, seg, w_ref = 0.0, min(left, self.CHUNK), w0
-            fac = self._get_factor(w_ref)
+            fac = self._get_factor(w_ref, ramping=alpha != 0.0)
             self._kernel(seg, fac, w0, alpha, w_ref, out_rows)
             left -= seg
 
@@ -523,16 +614,20 @@ class Simulation:
         nch = 3 * s.n + 2 * rig.bearing.balls + 4
         if self._acc.shape[0] != nch:
             raise RuntimeError("internal: output accumulator does not match the system")
-        out = np.empty((n_steps // STAGE1 + 2, nch))
         points = np.empty((n_steps // self.steps_per_sample + 2, 4))
-        e = fac.Sinv @ self._fvec
-        n_out, n_pts, code, err_step, where = kernels.newmark_segment(
-            n_steps, self.z, e, fac.A, fac.s_g, fac.s_ux, fac.s_uy, fac.Bg, fac.gcols, fac.W, fac.H, s.ishaft, s.isc,
-            self.dt, time_par, bear, self._cos_a, self._sin_a, self._r_hist, self.newton, self._acc,
-            self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
-        self._fvec = fac.S @ e
+        if isinstance(fac, _ModalFactor):
+            n_out, n_pts, code, err_step, where, out = self._run_modal(n_steps, fac, time_par, bear, w_ref, points)
+        else:
+            out = np.empty((n_steps // STAGE1 + 2, nch))
+            e = fac.Sinv @ self._fvec
+            n_out, n_pts, code, err_step, where = kernels.newmark_segment(
+                n_steps, self.z, e, fac.A, fac.s_g, fac.s_ux, fac.s_uy, fac.Bg, fac.gcols, fac.W, fac.H, s.ishaft,
+                s.isc, self.dt, time_par, bear, self._cos_a, self._sin_a, self._r_hist, self.newton, self._acc,
+                self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
+            self._fvec = fac.S @ e
+            out = out[:n_out].copy()
         if n_out:
-            out_rows.append(out[:n_out].copy())
+            out_rows.append(out)
         first_pt = (self.step // self.steps_per_sample) + 1
         for i in range(n_pts):
             self._points.append((first_pt + i, *points[i]))
@@ -554,6 +649,36 @@ class Simulation:
         self.speed = w0 + alpha * n_steps * self.dt
         if alpha != 0.0 and abs(self.speed - self.target_speed) < 1e-9:
             self.speed = self.target_speed
+
+    def _run_modal(self, n_steps: int, fac: _ModalFactor, time_par, bear, w_ref: float, points):
+        """One segment through the modal kernel; state, accumulator and rows in and out of its basis."""
+        s = self.system
+        n, m = s.n, fac.m
+        nb = self.rig.bearing.balls
+        xi = fac.from_x @ self.z[:2 * n]
+        xr, xim = np.ascontiguousarray(xi.real), np.ascontiguousarray(xi.imag)
+        u_prev = fac.to_u @ self.z
+        acc_c = self._acc
+        acc_xi = fac.from_x @ acc_c[:2 * n]
+        acc = np.concatenate([acc_xi.real, acc_xi.imag, fac.to_u @ acc_c[:3 * n], acc_c[3 * n:]])
+        out = np.empty((n_steps // STAGE1 + 2, acc.shape[0]))
+        res = kernels.modal_segment(
+            n_steps, xr, xim, fac.lam_r, fac.lam_i, fac.B_r, fac.B_i, fac.C_r, fac.C_i, fac.H, u_prev,
+            SPLIT_STIFFNESS, self.dt, time_par, bear, self._cos_a, self._sin_a, self._r_hist, self.newton, acc,
+            self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
+        n_out = res[0]
+
+        def canonical(rows):
+            qv = rows[:, :2 * m] @ fac.to_qv
+            a = rows[:, :2 * m + 7] @ fac.to_a
+            return np.hstack([qv, a, rows[:, 2 * m + 7:]])
+
+        state = canonical(np.concatenate([xr, xim, u_prev])[None, :])[0]
+        self.z = np.ascontiguousarray(state[:3 * n])
+        self._fvec = fac.U @ u_prev - fac.kPtP @ self.z[:n]
+        self._acc = canonical(acc[None, :])[0]
+        rows = canonical(out[:n_out]) if n_out else out[:0]
+        return (*res, rows)
 
     def run_steps(self, n_steps: int) -> None:
         """Advance ``n_steps`` solver steps, feeding the decimator (outputs kept for advance)."""
