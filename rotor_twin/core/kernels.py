@@ -361,7 +361,8 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
     Parameters
     ----------
     xr, xi : (m,) real and imaginary modal state, in/out.
-    lam_r, lam_i : (m,) eigenvalues; B_r, B_i : (m, 7) input map; C_r, C_i : (4, m) output map
+    lam_r, lam_i : (m,) eigenvalues; B_r, B_i : (7, m) input map (transposed: the mode loops run
+        along contiguous rows); C_r, C_i : (4, m) output map
         (conjugate pairs counted twice); H : (4, 4) = Re(C B[:, 3:]).
     u_prev : (7,) inputs at the current step, in/out.
     acc : (2 m + 7 + 2 N + 4,) stage-1 sums of [xr, xi, u, ball loads, bearing forces], in/out.
@@ -436,21 +437,25 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
         for j in range(4):
             uk[3 + j] = u_prev[3 + j]
         u0, u1, u2, u3, u4, u5, u6 = uk[0], uk[1], uk[2], uk[3], uk[4], uk[5], uk[6]
-        r_lin[0] = 0.0
-        r_lin[1] = 0.0
-        r_lin[2] = 0.0
-        r_lin[3] = 0.0
+        rl0 = 0.0   # scalar accumulators: no aliasing doubts, the loop vectorises
+        rl1 = 0.0
+        rl2 = 0.0
+        rl3 = 0.0
         for i in range(m):
-            a_r = (lam_r[i] * xr[i] - lam_i[i] * xi[i] + B_r[i, 0] * u0 + B_r[i, 1] * u1 + B_r[i, 2] * u2
-                   + B_r[i, 3] * u3 + B_r[i, 4] * u4 + B_r[i, 5] * u5 + B_r[i, 6] * u6)
-            a_i = (lam_r[i] * xi[i] + lam_i[i] * xr[i] + B_i[i, 0] * u0 + B_i[i, 1] * u1 + B_i[i, 2] * u2
-                   + B_i[i, 3] * u3 + B_i[i, 4] * u4 + B_i[i, 5] * u5 + B_i[i, 6] * u6)
+            a_r = (lam_r[i] * xr[i] - lam_i[i] * xi[i] + B_r[0, i] * u0 + B_r[1, i] * u1 + B_r[2, i] * u2
+                   + B_r[3, i] * u3 + B_r[4, i] * u4 + B_r[5, i] * u5 + B_r[6, i] * u6)
+            a_i = (lam_r[i] * xi[i] + lam_i[i] * xr[i] + B_i[0, i] * u0 + B_i[1, i] * u1 + B_i[2, i] * u2
+                   + B_i[3, i] * u3 + B_i[4, i] * u4 + B_i[5, i] * u5 + B_i[6, i] * u6)
             pr[i] = a_r
             pi[i] = a_i
-            r_lin[0] += C_r[0, i] * a_r - C_i[0, i] * a_i
-            r_lin[1] += C_r[1, i] * a_r - C_i[1, i] * a_i
-            r_lin[2] += C_r[2, i] * a_r - C_i[2, i] * a_i
-            r_lin[3] += C_r[3, i] * a_r - C_i[3, i] * a_i
+            rl0 += C_r[0, i] * a_r - C_i[0, i] * a_i
+            rl1 += C_r[1, i] * a_r - C_i[1, i] * a_i
+            rl2 += C_r[2, i] * a_r - C_i[2, i] * a_i
+            rl3 += C_r[3, i] * a_r - C_i[3, i] * a_i
+        r_lin[0] = rl0
+        r_lin[1] = rl1
+        r_lin[2] = rl2
+        r_lin[3] = rl3
         for c in range(4):
             r[c] = 3.0 * r_hist[0, c] - 3.0 * r_hist[1, c] + r_hist[2, c]
         it = 0
@@ -515,8 +520,8 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
         total = 0.0
         f0, f1, f2, f3 = ft[0], ft[1], ft[2], ft[3]
         for i in range(m):
-            a_r = pr[i] + B_r[i, 3] * f0 + B_r[i, 4] * f1 + B_r[i, 5] * f2 + B_r[i, 6] * f3
-            a_i = pi[i] + B_i[i, 3] * f0 + B_i[i, 4] * f1 + B_i[i, 5] * f2 + B_i[i, 6] * f3
+            a_r = pr[i] + B_r[3, i] * f0 + B_r[4, i] * f1 + B_r[5, i] * f2 + B_r[6, i] * f3
+            a_i = pi[i] + B_i[3, i] * f0 + B_i[4, i] * f1 + B_i[5, i] * f2 + B_i[6, i] * f3
             xr[i] = a_r
             xi[i] = a_i
             acc_l[i] += a_r

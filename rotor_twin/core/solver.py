@@ -165,7 +165,7 @@ class _ModalFactor:
 
     lam_r: np.ndarray
     lam_i: np.ndarray
-    B_r: np.ndarray
+    B_r: np.ndarray        # (7, m)
     B_i: np.ndarray
     C_r: np.ndarray
     C_i: np.ndarray
@@ -229,7 +229,7 @@ def _modal_factor(system: SolverSystem, speed_ref: float, dt: float) -> _ModalFa
     scale[n:] = h
     from_x = Vir * scale[None, :]
     return _ModalFactor(np.ascontiguousarray(lam[rep].real), np.ascontiguousarray(lam[rep].imag),
-                        np.ascontiguousarray(B.real), np.ascontiguousarray(B.imag),
+                        np.ascontiguousarray(B.real.T), np.ascontiguousarray(B.imag.T),
                         np.ascontiguousarray(Cm.real), np.ascontiguousarray(Cm.imag), np.ascontiguousarray(H),
                         to_qv, to_a, from_x, np.linalg.pinv(U) @ np.hstack([Kt, Ce, M]), U, k0 * (P.T @ P))
 
