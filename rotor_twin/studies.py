@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .analysis.orders import order_amplitudes, order_ellipse, orbit_major_semi_axis, orbit_peak_to_peak
+from .analysis.orders import order_amplitudes, order_ellipse, orbit_peak_to_peak
 from .core.rig import Rig
 from .core.solver import OUTPUT_RATE, Samples, Simulation
 

@@ -1,5 +1,5 @@
 """Print the measured validation errors quoted in README.md (python scripts/validation_figures.py)."""
-import math, numpy as np, scipy.optimize, dataclasses, time
+import math, numpy as np, scipy.optimize, dataclasses
 from rotor_twin.core.rig import load_rig
 from rotor_twin.core.solver import Simulation, OUTPUT_RATE
 from rotor_twin.analysis.orders import order_amplitudes

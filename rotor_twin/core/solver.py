@@ -511,7 +511,7 @@ class Simulation:
         q[nr:] = self._sc_equilibrium(q) if support is Support.COMBINED else 0.0
         self._set_state(self.system.from_physical(q), self.system.from_physical(v))
         if self.system.T is not None or acc.shape != self._acc.shape:  # partial stage-1 sum
-            n, nphys = self.system.n, self.n_phys
+            nphys = self.n_phys
             self._acc = np.concatenate([self.system.from_physical(acc[k * nphys:(k + 1) * nphys])
                                         for k in range(3)] + [acc[3 * nphys:]])
 
@@ -654,7 +654,6 @@ class Simulation:
         """One segment through the modal kernel; state, accumulator and rows in and out of its basis."""
         s = self.system
         n, m = s.n, fac.m
-        nb = self.rig.bearing.balls
         xi = fac.from_x @ self.z[:2 * n]
         xr, xim = np.ascontiguousarray(xi.real), np.ascontiguousarray(xi.imag)
         u_prev = fac.to_u @ self.z
