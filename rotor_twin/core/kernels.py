@@ -3,9 +3,12 @@
 Two forms of the same recurrence (:mod:`rotor_twin.core.solver` builds their matrices):
 ``modal_segment`` advances the linear part in the eigenbasis of the Newmark propagator (constant
 speed, the default), ``newmark_segment`` with a dense matrix product (speed ramps; reference).
-They share the helpers below: the shaft and cage angles, the Hertz bearing, the Newton solve on
-the 4 journal-minus-race displacements and the contact checks. Tested against a plain numpy
-Newmark in ``test/test_solver.py``.
+Tested against a plain numpy Newmark and against each other in ``test/test_solver.py``.
+
+The step-angle update, the contact Newton and the output accumulation are written out in both
+kernels on purpose: moved into shared njit helpers (inlined or not, with or without the
+kernel's fastmath flags) they measured 50-70 % slower per step (0.31 -> 0.47-0.52 us for the
+reduced model). Change them in both places.
 """
 from __future__ import annotations
 
@@ -101,131 +104,6 @@ def solve_small(A, b, x):
     return True
 
 
-@njit(inline="always")
-def _advance_angles(countdown_pt, phi, dphi, uphase, ratio, ca, sa, cc, sc):
-    """Cosine and sine of the unbalance angle (phi + uphase) and of the cage angle (ratio phi).
-
-    Rotated through the small step angle; recomputed exactly when ``countdown_pt`` is 0 (every
-    point sample), which bounds the drift of the recurrence.
-    """
-    if countdown_pt == 0:
-        return math.cos(phi + uphase), math.sin(phi + uphase), math.cos(ratio * phi), math.sin(ratio * phi)
-    c1, s1 = _small_rotation(dphi)
-    c2, s2 = _small_rotation(ratio * dphi)
-    return ca * c1 - sa * s1, sa * c1 + ca * s1, cc * c2 - sc * s2, sc * c2 + cc * s2
-
-
-@njit(inline="always")
-def _contact_newton(r, r_lin, H, k0, cc, sc, cos_a, sin_a, kb, r0, loads_now, F, ft, Jf, Jr, R, dr, bout,
-                    dmax_b, tol, max_it):
-    """Solve ``r = r_lin + H (F(r) + k0 r)`` for the 4 journal-minus-race displacements r.
-
-    r holds the predictor on entry and the solution on return. On return F holds the bearing
-    forces on the shaft and ft = F + k0 r, both at the solution by the last linearisation (the
-    last correction is below ``tol``), loads_now the ball loads and dmax_b the largest ball
-    deformation of each bearing at the last evaluation. Returns (iterations, converged).
-    """
-    nb = cos_a.shape[0]
-    it = 0
-    while it < max_it:
-        it += 1
-        for b in range(2):
-            dmax_b[b] = hertz_bearing(r[2 * b], r[2 * b + 1], cc, sc, cos_a, sin_a, kb, r0,
-                                      loads_now[b * nb:(b + 1) * nb], bout)
-            F[2 * b] = bout[0]
-            F[2 * b + 1] = bout[1]
-            Jf[2 * b, 2 * b] = bout[2] + k0
-            Jf[2 * b, 2 * b + 1] = bout[3]
-            Jf[2 * b + 1, 2 * b] = bout[3]
-            Jf[2 * b + 1, 2 * b + 1] = bout[4] + k0
-        for i in range(4):
-            ft[i] = F[i] + k0 * r[i]
-        for i in range(4):
-            R[i] = r[i] - r_lin[i] - (H[i, 0] * ft[0] + H[i, 1] * ft[1] + H[i, 2] * ft[2] + H[i, 3] * ft[3])
-            for j in range(4):
-                b0 = 2 * (j // 2)        # Jf is block diagonal: bearing j // 2
-                Jr[i, j] = (1.0 if i == j else 0.0) - (H[i, b0] * Jf[b0, j] + H[i, b0 + 1] * Jf[b0 + 1, j])
-        if not solve_small(Jr, R, dr):
-            return it, False
-        step_max = 0.0
-        for i in range(4):
-            r[i] -= dr[i]
-            if abs(dr[i]) > step_max:
-                step_max = abs(dr[i])
-        if not math.isfinite(step_max):
-            return it, False
-        if step_max < tol:
-            for i in range(4):
-                ft[i] -= Jf[i, 0] * dr[0] + Jf[i, 1] * dr[1] + Jf[i, 2] * dr[2] + Jf[i, 3] * dr[3]
-                F[i] = ft[i] - k0 * r[i]
-            return it, True
-    return it, False
-
-
-@njit(inline="always")
-def _check_contacts(loads_now, dmax_b, max_pen, loaded):
-    """Count the loaded balls of each bearing into ``loaded``.
-
-    Returns (code, bearing, largest deformation): PENETRATION or NON_FINITE and the bearing when
-    a ball deformation exceeds ``max_pen`` or is not finite, else OK and -1.
-    """
-    nb = loads_now.shape[0] // 2
-    dmax = -1e300
-    for b in range(2):
-        cnt = 0.0
-        for j in range(nb):
-            if loads_now[b * nb + j] > 0.0:
-                cnt += 1.0
-        loaded[b] = cnt
-        d = dmax_b[b]
-        if not math.isfinite(d):
-            return NON_FINITE, b, d
-        if d > max_pen:
-            return PENETRATION, b, d
-        if d > dmax:
-            dmax = d
-    return OK, -1, dmax
-
-
-
-@njit(inline="always")
-def _accumulate_contacts(acc, offset, loads_now, F):
-    """Add the ball loads and the bearing forces to the stage-1 sums from ``offset`` on."""
-    nl = loads_now.shape[0]
-    for j in range(nl):
-        acc[offset + j] += loads_now[j]
-    for j in range(4):
-        acc[offset + nl + j] += F[j]
-
-
-@njit(inline="always")
-def _emit(acc, acc_count, countdown_s1, stage1, out, n_out, countdown_pt, point_every, points, n_pts, phi, w,
-          loaded):
-    """Count one step into the stage-1 mean (a row of ``out`` every ``stage1`` steps, centred on
-    multiples of stage1) and write a point sample [phi, w, loaded balls] every ``point_every``.
-
-    Returns the updated (countdown_s1, n_out, countdown_pt, n_pts).
-    """
-    acc_count[0] += 1
-    countdown_s1 -= 1
-    if countdown_s1 == 0:
-        countdown_s1 = stage1
-        inv = 1.0 / acc_count[0]
-        for i in range(acc.shape[0]):
-            out[n_out, i] = acc[i] * inv
-            acc[i] = 0.0
-        acc_count[0] = 0
-        n_out += 1
-    if countdown_pt == 0:
-        countdown_pt = point_every
-        points[n_pts, 0] = phi
-        points[n_pts, 1] = w
-        points[n_pts, 2] = loaded[0]
-        points[n_pts, 3] = loaded[1]
-        n_pts += 1
-    return countdown_s1, n_out, countdown_pt, n_pts
-
-
 @njit
 def newmark_segment(n_steps, z, e, A, s_g, s_ux, s_uy, Bg, gcols, W, H, ishaft, isc, dt, time_par, bear_par,
                     cos_a, sin_a, r_hist, newton_par, acc, acc_count, stage1, out, point_every,
@@ -262,6 +140,8 @@ def newmark_segment(n_steps, z, e, A, s_g, s_ux, s_uy, Bg, gcols, W, H, ishaft, 
     PENETRATION, NEWTON), the global step of the error and the bearing (0/1) or -1.
     """
     n = s_g.shape[0]
+    nb = cos_a.shape[0]
+    nch = acc.shape[0]
     half = stage1 // 2
     c4 = 4.0 / (dt * dt)
     c3 = 4.0 / dt
@@ -291,7 +171,6 @@ def newmark_segment(n_steps, z, e, A, s_g, s_ux, s_uy, Bg, gcols, W, H, ishaft, 
     r_lin = np.empty(4)
     r = np.empty(4)
     F = np.empty(4)
-    ft = np.empty(4)
     bout = np.empty(5)
     Jr = np.empty((4, 4))
     R = np.empty(4)
@@ -309,8 +188,19 @@ def newmark_segment(n_steps, z, e, A, s_g, s_ux, s_uy, Bg, gcols, W, H, ishaft, 
         dphi = 0.5 * dt * (w_prev + w1)
         phi = phi + dphi
         w_prev = w1
+        # cosines and sines by rotation through the (small) step angle; exact re-sync at every
+        # point sample bounds the drift (|dphi| < 1e-2 rad: the 7th-order series is exact to 1e-18)
         countdown_pt -= 1
-        ca, sa, cc, sc = _advance_angles(countdown_pt, phi, dphi, uphase, ratio, ca, sa, cc, sc)
+        if countdown_pt == 0:
+            ca = math.cos(phi + uphase)
+            sa = math.sin(phi + uphase)
+            cc = math.cos(ratio * phi)
+            sc = math.sin(ratio * phi)
+        else:
+            c1, s1 = _small_rotation(dphi)
+            ca, sa = ca * c1 - sa * s1, sa * c1 + ca * s1
+            c1, s1 = _small_rotation(ratio * dphi)
+            cc, sc = cc * c1 - sc * s1, sc * c1 + cc * s1
         fx = me * (w1 * w1 * ca - alpha * sa)
         fy = me * (w1 * w1 * sa + alpha * ca)
         # linear part of the increment
@@ -332,16 +222,61 @@ def newmark_segment(n_steps, z, e, A, s_g, s_ux, s_uy, Bg, gcols, W, H, ishaft, 
             if has_sc:
                 r_lin[i] -= z[isc[i]] + dlin[isc[i]]
             r[i] = 3.0 * r_hist[0, i] - 3.0 * r_hist[1, i] + r_hist[2, i]
-        # Newton on the 4 journal-minus-race displacements (no split spring: k0 = 0)
-        it, converged = _contact_newton(r, r_lin, H, 0.0, cc, sc, cos_a, sin_a, kb, r0, loads_now, F, ft, Jf,
-                                        Jr, R, dr, bout, dmax_b, tol, max_it)
-        code, where, dmax = _check_contacts(loads_now, dmax_b, max_pen, loaded)
-        if code == OK and not converged:
-            code = NEWTON
-        if code != OK:
+        # Newton on the 4 journal-minus-race displacements
+        it = 0
+        converged = False
+        while it < max_it:
+            it += 1
+            for b in range(2):
+                dmax_b[b] = hertz_bearing(r[2 * b], r[2 * b + 1], cc, sc, cos_a, sin_a, kb, r0,
+                                          loads_now[b * nb:(b + 1) * nb], bout)
+                F[2 * b] = bout[0]
+                F[2 * b + 1] = bout[1]
+                Jf[2 * b, 2 * b] = bout[2]
+                Jf[2 * b, 2 * b + 1] = bout[3]
+                Jf[2 * b + 1, 2 * b] = bout[3]
+                Jf[2 * b + 1, 2 * b + 1] = bout[4]
+            for i in range(4):
+                acc_i = r[i] - r_lin[i]
+                for j in range(4):
+                    acc_i -= H[i, j] * F[j]
+                    jj = 0.0
+                    for m in range(4):
+                        jj += H[i, m] * Jf[m, j]
+                    Jr[i, j] = (1.0 if i == j else 0.0) - jj
+                R[i] = acc_i
+            if not solve_small(Jr, R, dr):
+                break
+            step_max = 0.0
+            for i in range(4):
+                r[i] -= dr[i]
+                if abs(dr[i]) > step_max:
+                    step_max = abs(dr[i])
+            if step_max < tol or not math.isfinite(step_max):
+                converged = math.isfinite(step_max)
+                break
+        # forces at the converged displacements, from the last evaluation and its Jacobian (the
+        # last correction is below the tolerance); ball loads are those of the last evaluation
+        for i in range(4):
+            F[i] -= Jf[i, 0] * dr[0] + Jf[i, 1] * dr[1] + Jf[i, 2] * dr[2] + Jf[i, 3] * dr[3]
+        dmax = -1e300
+        for b in range(2):
+            cnt = 0.0
+            for j in range(nb):
+                if loads_now[b * nb + j] > 0.0:
+                    cnt += 1.0
+            loaded[b] = cnt
+            d = dmax_b[b]
+            if d > dmax:
+                dmax = d
+            if d > max_pen or not math.isfinite(d):
+                time_par[0] = phi
+                acc[:] = acc_l
+                return n_out, n_pts, PENETRATION if math.isfinite(d) else NON_FINITE, s, b
+        if not converged:
             time_par[0] = phi
             acc[:] = acc_l
-            return n_out, n_pts, code, s, where
+            return n_out, n_pts, NEWTON, s, -1
         stats[0] += it
         if it > stats[1]:
             stats[1] = it
@@ -369,11 +304,30 @@ def newmark_segment(n_steps, z, e, A, s_g, s_ux, s_uy, Bg, gcols, W, H, ishaft, 
             r_hist[2, i] = r_hist[1, i]
             r_hist[1, i] = r_hist[0, i]
             r_hist[0, i] = r[i]
+        # outputs: stage-1 boxcar over steps centred on multiples of stage1, point samples
         for i in range(3 * n):
             acc_l[i] += z[i]
-        _accumulate_contacts(acc_l, 3 * n, loads_now, F)
-        countdown_s1, n_out, countdown_pt, n_pts = _emit(acc_l, acc_count, countdown_s1, stage1, out, n_out,
-                                                         countdown_pt, point_every, points, n_pts, phi, w1, loaded)
+        for j in range(2 * nb):
+            acc_l[3 * n + j] += loads_now[j]
+        for j in range(4):
+            acc_l[3 * n + 2 * nb + j] += F[j]
+        acc_count[0] += 1
+        countdown_s1 -= 1
+        if countdown_s1 == 0:
+            countdown_s1 = stage1
+            inv = 1.0 / acc_count[0]
+            for i in range(nch):
+                out[n_out, i] = acc_l[i] * inv
+                acc_l[i] = 0.0
+            acc_count[0] = 0
+            n_out += 1
+        if countdown_pt == 0:
+            countdown_pt = point_every
+            points[n_pts, 0] = phi
+            points[n_pts, 1] = w1
+            points[n_pts, 2] = loaded[0]
+            points[n_pts, 3] = loaded[1]
+            n_pts += 1
     time_par[0] = phi
     time_par[1] = w_prev
     acc[:] = acc_l
@@ -424,6 +378,8 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
     (n_out, n_points, code, step, where) as :func:`newmark_segment`.
     """
     m = xr.shape[0]
+    nb = cos_a.shape[0]
+    nch = acc.shape[0]
     half = stage1 // 2
     kb = bear_par[0]
     r0 = bear_par[1]
@@ -467,7 +423,16 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
         phi = phi + dphi
         w_prev = w1
         countdown_pt -= 1
-        ca, sa, cc, sc = _advance_angles(countdown_pt, phi, dphi, uphase, ratio, ca, sa, cc, sc)
+        if countdown_pt == 0:
+            ca = math.cos(phi + uphase)
+            sa = math.sin(phi + uphase)
+            cc = math.cos(ratio * phi)
+            sc = math.sin(ratio * phi)
+        else:
+            c1, s1 = _small_rotation(dphi)
+            ca, sa = ca * c1 - sa * s1, sa * c1 + ca * s1
+            c1, s1 = _small_rotation(ratio * dphi)
+            cc, sc = cc * c1 - sc * s1, sc * c1 + cc * s1
         fx = me * (w1 * w1 * ca - alpha * sa)
         fy = me * (w1 * w1 * sa + alpha * ca)
         # known inputs: weight at both ends of the step, unbalance at both ends, contacts now
@@ -498,15 +463,59 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
         r_lin[3] = rl3
         for c in range(4):
             r[c] = 3.0 * r_hist[0, c] - 3.0 * r_hist[1, c] + r_hist[2, c]
-        it, converged = _contact_newton(r, r_lin, H, k0, cc, sc, cos_a, sin_a, kb, r0, loads_now, F, ft, Jf,
-                                        Jr, R, dr, bout, dmax_b, tol, max_it)
-        code, where, dmax = _check_contacts(loads_now, dmax_b, max_pen, loaded)
-        if code == OK and not converged:
-            code = NEWTON
-        if code != OK:
+        it = 0
+        converged = False
+        while it < max_it:
+            it += 1
+            for b in range(2):
+                dmax_b[b] = hertz_bearing(r[2 * b], r[2 * b + 1], cc, sc, cos_a, sin_a, kb, r0,
+                                          loads_now[b * nb:(b + 1) * nb], bout)
+                F[2 * b] = bout[0]
+                F[2 * b + 1] = bout[1]
+                Jf[2 * b, 2 * b] = bout[2] + k0
+                Jf[2 * b, 2 * b + 1] = bout[3]
+                Jf[2 * b + 1, 2 * b] = bout[3]
+                Jf[2 * b + 1, 2 * b + 1] = bout[4] + k0
+            for i in range(4):
+                ft[i] = F[i] + k0 * r[i]
+            for i in range(4):
+                R[i] = r[i] - r_lin[i] - (H[i, 0] * ft[0] + H[i, 1] * ft[1] + H[i, 2] * ft[2] + H[i, 3] * ft[3])
+                for j in range(4):
+                    b0 = 2 * (j // 2)        # Jf is block diagonal: bearing j // 2
+                    Jr[i, j] = (1.0 if i == j else 0.0) - (H[i, b0] * Jf[b0, j] + H[i, b0 + 1] * Jf[b0 + 1, j])
+            if not solve_small(Jr, R, dr):
+                break
+            step_max = 0.0
+            for i in range(4):
+                r[i] -= dr[i]
+                if abs(dr[i]) > step_max:
+                    step_max = abs(dr[i])
+            if step_max < tol or not math.isfinite(step_max):
+                converged = math.isfinite(step_max)
+                break
+        # forces at the converged point by the last linearisation (correction below tolerance)
+        for i in range(4):
+            corr = Jf[i, 0] * dr[0] + Jf[i, 1] * dr[1] + Jf[i, 2] * dr[2] + Jf[i, 3] * dr[3]
+            ft[i] -= corr
+            F[i] = ft[i] - k0 * r[i]
+        dmax = -1e300
+        for b in range(2):
+            cnt = 0.0
+            for j in range(nb):
+                if loads_now[b * nb + j] > 0.0:
+                    cnt += 1.0
+            loaded[b] = cnt
+            d = dmax_b[b]
+            if d > dmax:
+                dmax = d
+            if d > max_pen or not math.isfinite(d):
+                time_par[0] = phi
+                acc[:] = acc_l
+                return n_out, n_pts, PENETRATION if math.isfinite(d) else NON_FINITE, s, b
+        if not converged:
             time_par[0] = phi
             acc[:] = acc_l
-            return n_out, n_pts, code, s, where
+            return n_out, n_pts, NEWTON, s, -1
         stats[0] += it
         if it > stats[1]:
             stats[1] = it
@@ -537,9 +546,27 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
             r_hist[0, j] = r[j]
         for j in range(7):
             acc_l[2 * m + j] += u_prev[j]
-        _accumulate_contacts(acc_l, 2 * m + 7, loads_now, F)
-        countdown_s1, n_out, countdown_pt, n_pts = _emit(acc_l, acc_count, countdown_s1, stage1, out, n_out,
-                                                         countdown_pt, point_every, points, n_pts, phi, w1, loaded)
+        for j in range(2 * nb):
+            acc_l[2 * m + 7 + j] += loads_now[j]
+        for j in range(4):
+            acc_l[2 * m + 7 + 2 * nb + j] += F[j]
+        acc_count[0] += 1
+        countdown_s1 -= 1
+        if countdown_s1 == 0:
+            countdown_s1 = stage1
+            inv = 1.0 / acc_count[0]
+            for i in range(nch):
+                out[n_out, i] = acc_l[i] * inv
+                acc_l[i] = 0.0
+            acc_count[0] = 0
+            n_out += 1
+        if countdown_pt == 0:
+            countdown_pt = point_every
+            points[n_pts, 0] = phi
+            points[n_pts, 1] = w1
+            points[n_pts, 2] = loaded[0]
+            points[n_pts, 3] = loaded[1]
+            n_pts += 1
     time_par[0] = phi
     time_par[1] = w_prev
     acc[:] = acc_l
