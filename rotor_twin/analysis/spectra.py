@@ -3,7 +3,8 @@
 Spectra here are single-sided and zero-to-peak in the unit of the signal, scaled by the window's
 coherent gain so that a sine of amplitude A whose frequency falls on a bin reads A. That is the
 right scaling for tones (order lines, whirl); it is not a power spectral density. Windows are the
-periodic ("DFT-even") windows of scipy.signal.get_window, whose on-bin reading is exact.
+periodic ("DFT-even") windows of scipy.signal.get_window, for which the on-bin reading of Hann is
+exact.
 """
 from __future__ import annotations
 
@@ -85,8 +86,10 @@ def amplitude_spectrum(x: np.ndarray, fs: float, *, window="hann",
     Notes
     -----
     The division by ``sum(w)`` removes the window's coherent gain: a sine ``A cos(2 pi f t + p)``
-    with f on a bin (f = k fs / n, 0 < k < n/2) reads exactly A at bin k. Between bins the reading
-    drops by the window's scalloping loss (Hann: 0.849 A half-way between bins, -1.42 dB).
+    with f on a bin (f = k fs / n, 0 < k < n/2) reads A at bin k: exactly for 'hann' and 'boxcar'
+    (their transforms vanish at the other bins), up to the tiny leakage of the negative-frequency
+    image for other windows. Between bins the reading drops by the window's scalloping loss
+    (Hann: 0.849 A half-way between bins, -1.42 dB).
     """
     fs = _check_fs(fs)
     detrend = _check_detrend(detrend)
