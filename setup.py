@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "rotor-twin = rotor_twin.cli:main",
+            "simulator = rotor_twin.nodes.simulator:main",
         ],
     },
 )

@@ -5,6 +5,8 @@ import pytest
 
 from rotor_twin.core.rig import default_rig_path, load_rig
 
+pytest_plugins = ["ros_env"]     # the ros_env fixture (test/ros_env.py)
+
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: validation that takes minutes; run with `make test-slow`")

@@ -211,8 +211,9 @@ def test_speed_ramp_reaches_target_and_unbalance_follows(rig):
     np.testing.assert_allclose(np.diff(s.shaft_angle), 0.5 * (s.speed[1:] + s.speed[:-1]) / 2048, rtol=1e-5)
 
 
-def test_support_switch_and_clearance_change_keep_the_stream(rig):
-    sim = Simulation(rig, "bearing", speed_rpm=2000.0)
+@pytest.mark.parametrize("reduced", [False, True])
+def test_support_switch_and_clearance_change_keep_the_stream(rig, reduced):
+    sim = Simulation(rig, "bearing", speed_rpm=2000.0, reduced=reduced)
     s1 = sim.advance(512)
     sim.set_support("combined")
     s2 = sim.advance(512)
@@ -266,3 +267,17 @@ def test_modal_and_dense_propagators_agree(rig, support, reduced):
     scale = np.ptp(sb.q, axis=0).max()
     np.testing.assert_allclose(sa.q, sb.q, rtol=0, atol=1e-7 * scale)
     np.testing.assert_allclose(sa.ball_loads, sb.ball_loads, rtol=0, atol=1e-6 * sb.ball_loads.max())
+
+
+def test_after_divergence_reset_continues_the_stream(rig):
+    bad = load_rig(default_rig_path(), overrides={"bearings": {"max_penetration_um": 0.5}})
+    sim = Simulation(bad.with_values(gravity=0.0, unbalance=0.0), "bearing", speed_rpm=1000.0, reduced=True)
+    s1 = sim.advance(300)
+    sim.set_gravity(9.81)
+    with pytest.raises(SolverDivergence):
+        sim.advance(2048)
+    sim.set_gravity(0.0)
+    sim.reset()
+    s2 = sim.advance(300)
+    assert s2.t[0] > s1.t[-1]
+    np.testing.assert_allclose(np.diff(s2.t), 1 / 2048)

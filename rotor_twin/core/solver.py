@@ -435,9 +435,9 @@ class Simulation:
         parts = [rows[:, k * nphys:(k + 1) * nphys] @ s.T_pinv.T for k in range(3)]
         return np.hstack(parts + [rows[:, 3 * nphys:]])
 
-    def _physical_rows(self, rows: np.ndarray) -> np.ndarray:
-        """Stage-1 rows in solver coordinates -> the physical output layout."""
-        s = self.system
+    def _physical_rows(self, rows: np.ndarray, system: SolverSystem | None = None) -> np.ndarray:
+        """Rows in solver coordinates (of ``system``, default the current) -> the physical layout."""
+        s = self.system if system is None else system
         if s.T is None:
             return rows
         n, nphys = s.n, self.n_phys
@@ -501,11 +501,11 @@ class Simulation:
         q = self.system.to_physical(self.z[:self.system.n]).copy()
         v = self.system.to_physical(self.z[self.system.n:2 * self.system.n]).copy()
         acc = self._physical_rows(self._acc[None, :])[0]
-        old_physical = self._physical_rows
+        old_system = self.system
         nr = 4 * self.rig.n_nodes
         self._build(support)
         if self.system.T is not None:   # reduced: history into the new coordinates
-            self.decimator.transform(lambda rows: self._solver_rows(old_physical(rows)),
+            self.decimator.transform(lambda rows: self._solver_rows(self._physical_rows(rows, old_system)),
                                      self._solver_channels())
         v[nr:] = 0.0
         q[nr:] = self._sc_equilibrium(q) if support is Support.COMBINED else 0.0
@@ -684,9 +684,11 @@ class Simulation:
         while n_steps > 0:
             rows: list = []
             seg = min(n_steps, self.CHUNK)
-            self._run_steps(seg, rows)
-            for r in rows:
-                self.decimator.push(r)
+            try:
+                self._run_steps(seg, rows)
+            finally:   # on divergence too: what was computed up to the last good step stays in
+                for r in rows:
+                    self.decimator.push(r)
             n_steps -= seg
 
     def advance(self, n_samples: int) -> Samples:

@@ -1,0 +1,177 @@
+"""Conversion between ROS messages and numpy arrays: the one place that knows the wire layout.
+
+Sample streams are blocks (DESIGN 4): ``trajectory_msgs/JointTrajectory`` with
+``header.stamp`` = time of the first sample, ``joint_names`` = channel names, one point per
+sample, ``time_from_start`` = offset of the sample from the first. Which of ``positions``,
+``velocities``, ``accelerations`` and ``effort`` a stream fills is stated in its msg_docs page.
+Spectra and order tables are ``std_msgs/Float64MultiArray`` (channel x bin, row major).
+"""
+from __future__ import annotations
+
+import array
+from dataclasses import dataclass, field
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+FIELDS = ("positions", "velocities", "accelerations", "effort")
+
+
+def time_msg(t: float) -> Time:
+    """builtin_interfaces/Time of ``t`` seconds (t >= 0)."""
+    sec = int(np.floor(t))
+    nsec = int(round((t - sec) * 1e9))
+    if nsec >= 1_000_000_000:
+        sec, nsec = sec + 1, nsec - 1_000_000_000
+    return Time(sec=sec, nanosec=nsec)
+
+
+def time_value(stamp) -> float:
+    """Seconds of a builtin_interfaces/Time or Duration."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _doubles(values: np.ndarray) -> array.array:
+    a = array.array("d")
+    a.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return a
+
+
+def block_to_msg(names: list[str], t0: float, rate_hz: float, frame_id: str = "rig", **fields: np.ndarray
+                 ) -> JointTrajectory:
+    """Build a block message.
+
+    Parameters
+    ----------
+    names : channel names, length c.
+    t0 : time of the first sample in s (sim time).
+    rate_hz : sample rate; sample i is at t0 + i / rate_hz.
+    **fields : any of positions, velocities, accelerations, effort: arrays of shape (n, c).
+    """
+    msg = JointTrajectory()
+    msg.header.stamp = time_msg(t0)
+    msg.header.frame_id = frame_id
+    msg.joint_names = list(names)
+    n = None
+    for k, v in fields.items():
+        if k not in FIELDS:
+            raise ValueError(f"block field: {k!r} is not one of {FIELDS}")
+        if v.ndim != 2 or v.shape[1] != len(names):
+            raise ValueError(f"block field {k}: shape {v.shape} does not match {len(names)} channels")
+        n = v.shape[0] if n is None else n
+        if v.shape[0] != n:
+            raise ValueError("block fields: different numbers of samples")
+    points = []
+    dt_ns = 1e9 / rate_hz
+    for i in range(n or 0):
+        p = JointTrajectoryPoint()
+        for k, v in fields.items():
+            setattr(p, k, _doubles(v[i]))
+        ns = int(round(i * dt_ns))
+        p.time_from_start = Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        points.append(p)
+    msg.points = points
+    return msg
+
+
+@dataclass
+class Block:
+    """A received block: names, first-sample time (s), sample offsets (s) and the filled fields.
+
+    Each field is an array of shape (c, n) (channels first, as the analysis functions take it).
+    """
+
+    names: list[str]
+    t0: float
+    offsets: np.ndarray
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.offsets.shape[0]
+
+    def rate_hz(self) -> float | None:
+        """Sample rate from the offsets (None for fewer than 2 samples or uneven offsets)."""
+        if self.n < 2:
+            return None
+        d = np.diff(self.offsets)
+        if np.max(np.abs(d - d.mean())) > 1.5e-9 + 1e-6 * d.mean():   # offsets are whole nanoseconds
+            return None
+        return 1.0 / d.mean()
+
+
+class BlockError(ValueError):
+    """A block message that does not follow the contract; the message says what is wrong."""
+
+
+def msg_to_block(msg: JointTrajectory) -> Block:
+    """Arrays from a block message; raises BlockError naming what is malformed."""
+    names = list(msg.joint_names)
+    c = len(names)
+    if c == 0:
+        raise BlockError("joint_names is empty")
+    if len(set(names)) != c:
+        raise BlockError("joint_names has duplicates")
+    n = len(msg.points)
+    offsets = np.empty(n)
+    filled = None
+    data: dict[str, list] = {}
+    for i, p in enumerate(msg.points):
+        here = tuple(k for k in FIELDS if len(getattr(p, k)))
+        if filled is None:
+            filled = here
+            data = {k: [] for k in here}
+        elif here != filled:
+            raise BlockError(f"point {i} fills {here}, point 0 fills {filled}")
+        for k in here:
+            v = getattr(p, k)
+            if len(v) != c:
+                raise BlockError(f"point {i}: {k} has {len(v)} values for {c} channels")
+            data[k].append(np.frombuffer(v, dtype=np.float64) if isinstance(v, array.array) else np.asarray(v, float))
+        offsets[i] = time_value(p.time_from_start)
+    if n > 1 and np.any(np.diff(offsets) <= 0):
+        raise BlockError("time_from_start does not increase")
+    fields_ = {k: np.array(v).T for k, v in data.items()}
+    return Block(names, time_value(msg.header.stamp), offsets, fields_)
+
+
+def joint_state(names: list[str], t: float, positions: np.ndarray) -> JointState:
+    """sensor_msgs/JointState of one sample (the monitor stream)."""
+    msg = JointState()
+    msg.header.stamp = time_msg(t)
+    msg.header.frame_id = "rig"
+    msg.name = list(names)
+    msg.position = _doubles(positions)
+    return msg
+
+
+def matrix_msg(values: np.ndarray, labels: tuple[str, str]) -> Float64MultiArray:
+    """Float64MultiArray of a 2-D array (row major) with labelled dimensions."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    msg = Float64MultiArray()
+    r, c = values.shape
+    msg.layout.dim = [MultiArrayDimension(label=labels[0], size=r, stride=r * c),
+                      MultiArrayDimension(label=labels[1], size=c, stride=c)]
+    msg.data = _doubles(values.ravel())
+    return msg
+
+
+def matrix_from_msg(msg: Float64MultiArray) -> np.ndarray:
+    """The 2-D array of a Float64MultiArray written by :func:`matrix_msg`."""
+    r, c = msg.layout.dim[0].size, msg.layout.dim[1].size
+    return np.asarray(msg.data, float).reshape(r, c)
+
+
+def status(name: str, level: int, message: str, values: dict, hardware_id: str = "rotor_twin") -> DiagnosticStatus:
+    """diagnostic_msgs/DiagnosticStatus with key-values (keys carry their units)."""
+    s = DiagnosticStatus()
+    s.level = level if isinstance(level, bytes) else bytes([int(level)])
+    s.name = name
+    s.message = message
+    s.hardware_id = hardware_id
+    s.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
+    return s
