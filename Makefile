@@ -15,9 +15,9 @@ $(STAMP): requirements.txt setup.py
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
-# The main job: until the ROS nodes exist, a nonlinear simulation of the default rig.
+# The main job: the twin (simulator and analysis nodes) on the default rig; Ctrl-C stops it.
 run: venv
-	$(VENV)/bin/rotor-twin simulate --support combined --speed-rpm 2000 --duration 2
+	$(VENV)/bin/rotor-twin up --support combined --speed-rpm 2000
 
 # Fast suite (about 10 min on 2 cores); slow validation behind the `slow` marker: make test-slow.
 test: venv

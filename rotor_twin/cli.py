@@ -1,4 +1,4 @@
-"""The ``rotor-twin`` command: modal, simulate, runup, calibrate, bench.
+"""The ``rotor-twin`` command: modal, simulate, runup, calibrate, bench, up.
 
 Thin over :mod:`rotor_twin.core` and :mod:`rotor_twin.studies`. With ``--json`` each command prints
 one JSON object on stdout (SI units, plus ``rig``: what is needed to rebuild the rotor); progress
@@ -202,6 +202,15 @@ def _bench_case(rig, support: str, reduced: bool, seconds: float, repeats: int) 
 
 
 def cmd_bench(args) -> int:
+    if args.e2e:
+        from .nodes.bench_e2e import run
+
+        r = run(seconds=args.seconds if args.seconds != 2.0 else 60.0, reduced=args.reduced)
+        _emit(args, {"e2e": r}, (f"e2e over {r['seconds']:.1f} s: speed factor {r['speed_factor_achieved']:.4f}, "
+                                 f"overruns {r['overruns']}, CPU " + ", ".join(f"{k} {v:.2f} core" for k, v in r['cpu_cores'].items())
+                                 + (f", analysis latency median {r['analysis_latency_ms']['median']:.1f} ms, "
+                                    f"max {r['analysis_latency_ms']['max']:.1f} ms" if r['analysis_latency_ms'] else "")))
+        return 0
     rig = _rig(args)
     cases = []
     prog = Progress("bench")
@@ -231,6 +240,12 @@ def _memory_case(rig, seconds: float) -> dict:
     run_for(sim, seconds, progress=Progress("memory"))
     rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {"simulated_s": seconds, "peak_rss_mb": rss_kb / 1024.0, "model": "reduced", "support": "combined"}
+
+
+def cmd_up(args) -> int:
+    from .nodes.up import run
+
+    return run(args)
 
 
 def _positive(kind):
@@ -294,12 +309,24 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--target-rpm", type=_positive(float), default=2375.0)
     sp.set_defaults(func=cmd_calibrate)
 
+    sp = sub.add_parser("up", help="the ROS 2 twin: simulator and analysis nodes with a live status line")
+    sp.add_argument("--support", choices=["bearing", "combined"], default="bearing")
+    sp.add_argument("--speed-rpm", type=_nonneg, default=2000.0)
+    sp.add_argument("--clearance-um", type=_nonneg)
+    sp.add_argument("--speed-factor", type=_nonneg, default=1.0, help="1 real time, 0 as fast as possible")
+    sp.add_argument("--reduced", action="store_true", help="Craig-Bampton reduced model")
+    sp.add_argument("--duration", type=_positive(float), help="stop after this many wall seconds")
+    sp.set_defaults(func=cmd_up)
+
     sp = sub.add_parser("bench", help="speed factor of the solver, full and reduced, both supports")
     common(sp, support=False)
     sp.add_argument("--seconds", type=_positive(float), default=2.0, help="simulated seconds per repeat")
     sp.add_argument("--repeats", type=int, default=3)
     sp.add_argument("--memory-seconds", type=_nonneg, default=0.0,
                     help="also measure peak memory of a streaming run this long (e.g. 60)")
+    sp.add_argument("--e2e", action="store_true",
+                    help="the two ROS nodes at real-time pacing (default 60 s): speed factor, overruns, CPU, latency")
+    sp.add_argument("--reduced", action="store_true", help="with --e2e: the reduced model")
     sp.set_defaults(func=cmd_bench)
     return p
 

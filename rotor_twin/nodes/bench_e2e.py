@@ -1,0 +1,108 @@
+"""``rotor-twin bench --e2e``: both nodes as separate processes at real-time pacing, measured.
+
+Measures over ``seconds`` of wall time (after a warm-up): the achieved speed factor (sim time
+from /clock against wall time), the simulator's overruns, the CPU of each process (user + system
+time from /proc), and the analysis node's latency from block arrival to indicators (its
+``latency_ms`` key-value). All streams run at 2048 Hz.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+
+from .env import ensure_ros_env
+
+
+def _cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / ticks      # utime + stime
+
+
+def run(seconds: float = 60.0, warmup: float = 5.0, reduced: bool = False, support: str = "combined",
+        speed_rpm: float = 2375.0) -> dict:
+    env = ensure_ros_env(dict(os.environ))
+    os.environ.update(env)
+    sim_cmd = [sys.executable, "-m", "rotor_twin.nodes.simulator", "--ros-args", "-p", f"support:={support}",
+               "-p", f"speed_rpm:={speed_rpm}", "-p", "speed_factor:=1.0", "-p", f"reduced:={'true' if reduced else 'false'}"]
+    ana_cmd = [sys.executable, "-m", "rotor_twin.nodes.analysis"]
+    procs = {"simulator": subprocess.Popen(sim_cmd, env=env), "analysis": subprocess.Popen(ana_cmd, env=env)}
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node("bench_e2e", context=ctx)
+    clock: list = []
+    sim_diag: dict = {}
+    latencies: list = []
+    lock = threading.Lock()
+
+    def on_clock(msg):
+        with lock:
+            clock.append((time.monotonic(), msg.clock.sec + msg.clock.nanosec * 1e-9))
+
+    def on_diag(msg):
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if st.name == "rotor_twin/simulator: solver":
+                sim_diag.update(values)
+            elif st.name.startswith("rotor_twin/analysis: ") and "latency_ms" in values:
+                try:
+                    latencies.append(float(values["latency_ms"]))
+                except ValueError:
+                    pass
+
+    node.create_subscription(Clock, "/clock", on_clock, 100)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    try:
+        t0 = time.monotonic()
+        while not clock and time.monotonic() - t0 < 120:
+            time.sleep(0.1)
+        if not clock:
+            raise RuntimeError("no /clock from the simulator within 120 s")
+        time.sleep(warmup)
+        with lock:
+            start_wall, start_sim = clock[-1]
+        cpu0 = {k: _cpu_seconds(p.pid) for k, p in procs.items()}
+        overruns0 = int(sim_diag.get("overruns", 0))
+        n_lat0 = len(latencies)
+        time.sleep(seconds)
+        with lock:
+            end_wall, end_sim = clock[-1]
+        cpu1 = {k: _cpu_seconds(p.pid) for k, p in procs.items()}
+        wall = end_wall - start_wall
+        lat = latencies[n_lat0:]
+        result = {
+            "seconds": wall, "model": "reduced" if reduced else "full", "support": support, "speed_rpm": speed_rpm,
+            "speed_factor_achieved": (end_sim - start_sim) / wall,
+            "overruns": int(sim_diag.get("overruns", 0)) - overruns0,
+            "cpu_cores": {k: (cpu1[k] - cpu0[k]) / wall for k in procs},
+            "analysis_latency_ms": ({"median": statistics.median(lat), "max": max(lat), "n": len(lat)} if lat else None),
+        }
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        ex.shutdown()
+        spin.join(timeout=5)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return result

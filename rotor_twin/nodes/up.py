@@ -1,0 +1,114 @@
+"""``rotor-twin up``: simulator and analysis as separate processes, with a live status line.
+
+Sets the loopback ROS environment for the children (:mod:`rotor_twin.nodes.env`), starts the two
+nodes with the chosen support, clearance and speed, listens to their diagnostics and prints one
+status line a second: sim time, speed, achieved speed factor, 1X amplitude and harmonic ratio at
+the mid-span probe and the regime. Stops both cleanly on Ctrl-C, SIGTERM or after ``--duration``.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from .env import ensure_ros_env
+
+MIDSPAN_CHANNEL = "probe2_y"
+
+
+def _node_cmd(module: str, params: dict) -> list[str]:
+    cmd = [sys.executable, "-m", module, "--ros-args"]
+    for k, v in params.items():
+        cmd += ["-p", f"{k}:={v}"]
+    return cmd
+
+
+def _format(v: float | str, fmt: str) -> str:
+    try:
+        return format(float(v), fmt)
+    except (TypeError, ValueError):
+        return str(v)
+
+
+def run(args) -> int:
+    """Run the twin until ``args.duration`` (s, wall) or a signal; returns the exit code."""
+    env = ensure_ros_env(dict(os.environ))
+    os.environ.update(env)
+    sim_params = {"support": args.support, "speed_rpm": float(args.speed_rpm), "speed_factor": float(args.speed_factor),
+                  "reduced": "true" if args.reduced else "false"}
+    if args.clearance_um is not None:
+        sim_params["clearance_um"] = float(args.clearance_um)
+    procs = [subprocess.Popen(_node_cmd("rotor_twin.nodes.simulator", sim_params), env=env),
+             subprocess.Popen(_node_cmd("rotor_twin.nodes.analysis", {}), env=env)]
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node("up_status", namespace="rotor_twin", context=ctx)
+    state: dict = {}
+
+    def on_diag(msg):
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if st.name == "rotor_twin/simulator: solver":
+                state["sim"] = (st, values)
+            elif st.name == f"rotor_twin/analysis: {MIDSPAN_CHANNEL}":
+                state["probe"] = (st, values)
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 20)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    t_end = time.monotonic() + args.duration if args.duration else math.inf
+    code = 0
+    try:
+        while not stop.is_set() and time.monotonic() < t_end:
+            if any(p.poll() is not None for p in procs):
+                print("\nrotor-twin up: a node exited; stopping", file=sys.stderr)
+                code = 1
+                break
+            line = "waiting for the nodes..."
+            if "sim" in state:
+                st, v = state["sim"]
+                line = (f"t {_format(v.get('sim_time_s'), '8.2f')} s  {_format(v.get('speed_rpm'), '6.0f')} rpm  "
+                        f"{v.get('support', '?'):8s} x{_format(v.get('speed_factor_achieved'), '.3f')}")
+                if "probe" in state:
+                    _, pv = state["probe"]
+                    line += (f"  {MIDSPAN_CHANNEL} 1X {_format(pv.get('amplitude_1x_um'), '6.2f')} um  "
+                             f"HR {_format(pv.get('harmonic_ratio'), '.3f')}  {pv.get('period_class', '?')}")
+                if st.level != b"\x00":
+                    line += f"  [{st.message}]"
+            sys.stderr.write("\r" + line[:150].ljust(150))
+            sys.stderr.flush()
+            stop.wait(1.0)
+        sys.stderr.write("\n")
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        ex.shutdown()
+        spin.join(timeout=5)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for s, h in old.items():
+            signal.signal(s, h)
+    bad = [p.returncode for p in procs if p.returncode not in (0, -signal.SIGINT)]
+    return code or (1 if bad else 0)
