@@ -18,6 +18,7 @@ refactored when it exceeds ``refactor_tol``.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections import OrderedDict, deque
@@ -56,8 +57,9 @@ class SolverSystem:
 
     M, K, C, G, K_sc : (n, n); gravity, unb_x, unb_y : (n,) force vectors (N) for the weight and
     a unit force at the disk in x and y; ishaft, isc : (4,) int coordinates of the bearing journals
-    and SC masses (isc = -1 in bearing-only support); T : (n_model, n) or None (identity);
-    T_pinv : (n, n_model) or None; model : the physical RotorModel.
+    and SC masses (isc = -1 in bearing-only support); T : (60, n) or None (identity): physical DOFs
+    in the output layout (rotor DOFs, then the 4 SC DOFs, zero in bearing-only support);
+    T_pinv : (n, 60) or None; model : the physical RotorModel.
     """
 
     model: RotorModel
@@ -328,10 +330,8 @@ class Simulation:
         self.stats = np.zeros(4)
         self._build(Support.parse(support))
         self._set_state(self.system.from_physical(self._static()), np.zeros(self.system.n))
-        n_model = self.n_phys
         nb = rig.bearing.balls
-        self._nch_solver = None
-        self.n_channels = 3 * n_model + 2 * nb + 4      # physical output channels
+        self.n_channels = 3 * self.n_phys + 2 * nb + 4      # physical output channels
         # the decimator works in solver coordinates (fewer channels for the reduced model; the
         # filter is linear, so it commutes with the transformation to physical DOFs)
         self.decimator = Decimator(self._solver_channels(), STAGE1, self.steps_per_sample // STAGE1)
@@ -363,8 +363,6 @@ class Simulation:
     def _build(self, support: Support) -> None:
         model = assemble(self.rig, support, rayleigh=self._rayleigh)
         if self.linear_bearing_stiffness is not None:
-            import dataclasses
-
             from .linear import isotropic_bearing_matrix
 
             model = dataclasses.replace(
@@ -395,7 +393,10 @@ class Simulation:
         s = self.system
         me, ph = self.rig.disk.unbalance, self.rig.disk.unbalance_phase
         a_ang = self.phi + ph
-        fu = me * self.speed**2 * (math.cos(a_ang) * s.unb_x + math.sin(a_ang) * s.unb_y)
+        dw = 0.0 if self.ramp == 0.0 or self.target_speed == self.speed else math.copysign(
+            self.ramp, self.target_speed - self.speed)
+        fu = me * ((self.speed**2 * math.cos(a_ang) - dw * math.sin(a_ang)) * s.unb_x
+                   + (self.speed**2 * math.sin(a_ang) + dw * math.cos(a_ang)) * s.unb_y)
         rhs = s.gravity + fu + self._nonlinear(c) - (s.C + self.speed * s.G) @ v - s.stiffness(self.speed) @ c
         a = np.linalg.solve(s.M, rhs)
         self.z = np.ascontiguousarray(np.concatenate([c, v, a]))
@@ -477,13 +478,13 @@ class Simulation:
     def set_clearance(self, clearance: float) -> None:
         """Bearing radial clearance in m."""
         self.rig = self.rig.with_values(clearance=clearance)
-        self.system = dataclass_replace_rig(self.system, self.rig)
+        self.system = _with_rig(self.system, self.rig)
         self._refresh()
 
     def set_unbalance(self, unbalance: float) -> None:
         """Disk unbalance m e in kg m."""
         self.rig = self.rig.with_values(unbalance=unbalance)
-        self.system = dataclass_replace_rig(self.system, self.rig)
+        self.system = _with_rig(self.system, self.rig)
         self._refresh()
 
     def set_gravity(self, gravity: float) -> None:
@@ -735,9 +736,7 @@ def assemble_names(rig: Rig) -> list[str]:
         ["sc1_x", "sc1_y", "sc2_x", "sc2_y"]
 
 
-def dataclass_replace_rig(system: SolverSystem, rig: Rig) -> SolverSystem:
+def _with_rig(system: SolverSystem, rig: Rig) -> SolverSystem:
     """The same matrices with a rig whose bearing or unbalance values changed (no reassembly)."""
-    import dataclasses
-
     model = dataclasses.replace(system.model, rig=rig)
     return dataclasses.replace(system, model=model)
