@@ -27,6 +27,7 @@ setup(
         "console_scripts": [
             "rotor-twin = rotor_twin.cli:main",
             "simulator = rotor_twin.nodes.simulator:main",
+            "analysis = rotor_twin.nodes.analysis:main",
         ],
     },
 )

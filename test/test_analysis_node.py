@@ -1,0 +1,351 @@
+"""Analysis node in-process: spectra, orders and indicators of known tones; gaps, overlaps, channel
+changes and malformed blocks reported; bad parameters refused with reasons; main() in a process.
+
+The synthetic sensor stream is exact: probe k reads ``a_k (cos phi + 0.1 cos 2 phi)`` in x and
+``a_k (sin phi + 0.1 sin 2 phi)`` in y (a forward 1X orbit with a forward 2X), phi = 2 pi 40 Hz t,
+sampled at 2048 Hz. 40 Hz falls on a bin of every window used (1 Hz, 2 Hz and 0.25 Hz bins) and
+every window holds whole revolutions, so Hann spectra, the order fit, the harmonic ratio and the
+band RMS are exact up to round-off (measured ~1e-12); the 1e-6 tolerances below leave room for
+it and are far inside the 1 % asked.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.msg import Log  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from ros_fixtures import Inbox, RosGraph, wait_future, wait_until  # noqa: E402
+from rotor_twin.core.sensors import sensor_names  # noqa: E402
+from rotor_twin.nodes.analysis import (DEFAULT_INPUT, INPUT_STATUS, ORDER_QUANTITIES, STATUS_PREFIX,  # noqa: E402
+                                       AnalysisNode)
+from rotor_twin.analysis.window import window_indicators  # noqa: E402
+from rotor_twin.nodes.convert import block_to_msg, matrix_from_msg  # noqa: E402
+
+FS = 2048.0
+N = 256                                   # samples per block
+F_SHAFT = 40.0                            # Hz, 2400 rpm
+AMP_1X = {"probe1": 50e-6, "probe2": 60e-6, "probe3": 40e-6}   # m, zero-to-peak
+RATIO_2X = 0.1
+PROBES = [f"{p}_{a}" for p in AMP_1X for a in "xy"]
+AMPS = np.repeat(list(AMP_1X.values()), 2)                     # per channel of PROBES
+OK, WARN, STALE = 0, 1, 3
+NODE = "/rotor_twin/analysis"
+
+
+def sensor_block(names, k: int, n: int = N, fs: float = FS) -> JointTrajectory:
+    """Block k (samples k n .. k n + n - 1) of the synthetic sensor stream, channels `names`."""
+    t = (k * n + np.arange(n)) / FS
+    phi = 2 * np.pi * F_SHAFT * t
+    cols = {"keyphasor_angle": phi, "keyphasor_speed": np.full(n, 2 * np.pi * F_SHAFT)}
+    for probe, a in AMP_1X.items():
+        cols[f"{probe}_x"] = a * (np.cos(phi) + RATIO_2X * np.cos(2 * phi))
+        cols[f"{probe}_y"] = a * (np.sin(phi) + RATIO_2X * np.sin(2 * phi))
+    positions = np.column_stack([cols.get(c, np.zeros(n)) for c in names])
+    return block_to_msg(names, t[0], fs, positions=positions)
+
+
+def values(s) -> dict:
+    return {kv.key: kv.value for kv in s.values}
+
+
+def find(array: DiagnosticArray, name: str):
+    return next((s for s in array.status if s.name == name), None)
+
+
+def input_status(pred=lambda v: True):
+    """Predicate on a DiagnosticArray: its input status exists and its key-values satisfy pred."""
+    def check(array):
+        s = find(array, INPUT_STATUS)
+        return s is not None and pred(values(s))
+    return check
+
+
+def count(key, n):
+    return input_status(lambda v: int(v[key]) == n)
+
+
+class Harness:
+    """The analysis node, a sensor source and listeners of every output, spinning."""
+
+    def __init__(self, ros: RosGraph, names, **params):
+        params = {"update_rate_hz": 20.0, **params}
+        self.names = names
+        self.node = ros.add(AnalysisNode(context=ros.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()]))
+        src = ros.node("sensor_source")
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub = src.create_publisher(JointTrajectory, DEFAULT_INPUT, reliable)
+        self.spectrum, self.orders, self.indicators, self.diagnostics, self.rosout = (Inbox() for _ in range(5))
+        src.create_subscription(Float64MultiArray, NODE + "/spectrum", self.spectrum, 100)
+        src.create_subscription(Float64MultiArray, NODE + "/orders", self.orders, 100)
+        src.create_subscription(DiagnosticArray, NODE + "/indicators", self.indicators, 100)
+        src.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics, 100)
+        src.create_subscription(Log, "/rosout", self.rosout, QoSProfile(
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.params = AsyncParameterClient(src, NODE)
+        ros.start()
+        outputs = {NODE + "/spectrum", NODE + "/orders", NODE + "/indicators", "/diagnostics"}
+        wait_until(lambda: self.pub.get_subscription_count() > 0
+                   and all(p.get_subscription_count() > 0 for p in self.node.publishers if p.topic_name in outputs),
+                   what="the analysis node's subscription and its outputs' listeners")
+        assert self.params.wait_for_services(timeout_sec=10.0)
+
+    def send(self, *ks, names=None):
+        for k in ks:
+            self.pub.publish(sensor_block(names or self.names, k))
+
+    def set(self, **params):
+        fut = self.params.set_parameters([Parameter(k, value=v) for k, v in params.items()])
+        return wait_future(fut, what=f"set_parameters {params}").results
+
+    def warnings(self, text: str):
+        return self.rosout.wait(lambda m: m.level == Log.WARN and m.name == "rotor_twin.analysis" and text in m.msg,
+                                what=f"a log warning containing {text!r}")
+
+
+@pytest.fixture
+def names(rig):
+    return sensor_names(rig)
+
+
+@pytest.fixture
+def ros(ros_env):
+    with RosGraph() as graph:
+        yield graph
+
+
+def test_known_tones_give_spectrum_orders_and_indicators(ros, names):
+    h = Harness(ros, names)
+    assert h.node.config.channels == tuple(PROBES)         # default: every probe channel of the rig
+    h.send(*range(33))                                      # 8448 samples: the 8192-sample window fills
+
+    spec = h.spectrum.wait(what="a spectrum")
+    dim = spec.layout.dim
+    assert [(d.label, d.size) for d in dim] == [("channel", 6), ("bin", 1025)]
+    amp = matrix_from_msg(spec)
+    k1 = round(F_SHAFT / (FS / 2048))                      # bin k is at k * 2048 / 2048 Hz
+    assert np.all(np.argmax(amp, axis=1) == k1)
+    np.testing.assert_allclose(amp[:, k1], AMPS, rtol=1e-6)
+    np.testing.assert_allclose(amp[:, 2 * k1], RATIO_2X * AMPS, rtol=1e-6)
+
+    orders = h.orders.wait(what="orders")
+    assert [(d.label, d.size) for d in orders.layout.dim] == [("channel", 6), ("quantity", 12)]
+    table = matrix_from_msg(orders)
+    col = {q: i for i, q in enumerate(ORDER_QUANTITIES)}
+    np.testing.assert_allclose(table[:, col["A1"]], AMPS, rtol=1e-6)
+    np.testing.assert_allclose(table[:, col["A2"]], RATIO_2X * AMPS, rtol=1e-6)
+    assert np.all(table[:, [col["A0.5"], col["A3"], col["A4"], col["A5"]]] < 1e-9 * AMPS[:, None])
+    # x = a cos(phi), y = a cos(phi - pi/2)
+    np.testing.assert_allclose(table[:, col["phase1"]], np.tile([0.0, -np.pi / 2], 3), atol=1e-6)
+
+    def analysed(array):
+        s = find(array, STATUS_PREFIX + "probe1_x")
+        return s is not None and s.level != bytes([STALE])
+    diag = h.diagnostics.wait(analysed, what="indicators on /diagnostics")
+    assert [s.name for s in diag.status] == [STATUS_PREFIX + c for c in PROBES] + [INPUT_STATUS]
+    for c, a in zip(PROBES, AMPS):                  # key-values carry 6 significant digits: rel 1e-5
+        s = find(diag, STATUS_PREFIX + c)
+        v = values(s)
+        assert float(v["amplitude_1x_um"]) == pytest.approx(a * 1e6, rel=1e-5)
+        assert float(v["harmonic_ratio"]) == pytest.approx(RATIO_2X, rel=1e-5)
+        assert float(v["subharmonic_ratio"]) < 1e-9
+        assert float(v["nonsynchronous_fraction"]) < 1e-9
+        # orbit a e^{i phi} + 0.1 a e^{2 i phi}: largest radius 1.1 a at phi = 0 (a sample point)
+        assert float(v["orbit_pp_um"]) == pytest.approx(2.2 * a * 1e6, rel=1e-5)
+        assert v["period_class"] == "period-1"
+        assert float(v["poincare_dispersion"]) < 2e-3            # linear interpolation of the section
+        # RMS of d/dt: omega a sqrt(1 + 4 * 0.1^2) / sqrt(2): 9.06 mm/s for 50 um: zone C of 2.8/7.1/18
+        v_rms = 2 * np.pi * F_SHAFT * a * math.sqrt(1 + 4 * RATIO_2X**2) / math.sqrt(2) * 1e3
+        assert float(v["velocity_rms_mm_s"]) == pytest.approx(v_rms, rel=1e-5)
+        assert v["severity_zone"] == "C" and s.level == bytes([WARN]) and "zone C" in s.message
+        assert float(v["speed_rpm"]) == pytest.approx(2400.0, rel=1e-12)
+        assert float(v["window_s"]) == 4.0
+        assert 0.0 <= float(v["latency_ms"]) < 5000.0
+    v = values(find(diag, INPUT_STATUS))
+    assert find(diag, INPUT_STATUS).level == bytes([OK])
+    assert int(v["gaps"]) == 0 and int(v["malformed"]) == 0
+    assert float(v["spectrum_resolution_hz"]) == 1.0 and int(v["spectrum_bins"]) == 1025
+    same = h.indicators.wait(analysed, what="indicators on ~/indicators")
+    assert [s.name for s in same.status] == [s.name for s in diag.status]
+
+
+def test_gap_resets_spectrum_and_window_and_is_reported(ros, names):
+    h = Harness(ros, names, analysis_length=2048)
+    h.send(*range(7), *range(8, 15))        # block 7 missing: 1792 + 1792 samples
+    arr = h.diagnostics.wait(count("blocks", 14), what="14 blocks counted")
+    s = find(arr, INPUT_STATUS)
+    v = values(s)
+    assert (int(v["gaps"]), int(v["missing_samples"]), int(v["resets"])) == (1, 256, 1)
+    assert s.level == bytes([WARN]) and "gap: 256 samples missing" in s.message
+    # without the reset the 3584 samples would have completed two 2048-sample frames
+    assert len(h.spectrum) == 0
+    probe = find(arr, STATUS_PREFIX + "probe1_x")
+    assert probe.level == bytes([STALE]) and "1792 of 2048 samples" in probe.message
+    h.warnings("gap: 256 samples missing")
+
+    h.send(15)                              # the new segment reaches 2048 samples: one frame
+    h.spectrum.wait(what="the first spectrum of the new segment")
+    h.diagnostics.wait(count("blocks", 15), what="block 15 counted")
+    ok = h.diagnostics.wait(lambda a: find(a, INPUT_STATUS).level == bytes([OK]), since=len(h.diagnostics),
+                            what="the input OK again once the window has refilled")
+    assert find(ok, STATUS_PREFIX + "probe1_x").level != bytes([STALE])
+    assert len(h.spectrum) == 1
+
+    h.send(15)                              # repeated: an overlap of 256 samples
+    h.send(14)                              # older than the block before it
+    arr = h.diagnostics.wait(count("out_of_order", 1), what="the out-of-order block")
+    v = values(find(arr, INPUT_STATUS))
+    assert (int(v["overlaps"]), int(v["out_of_order"]), int(v["resets"])) == (1, 1, 3)
+    h.warnings("overlap: the block at t = 1.875000 s repeats 256 samples")
+    h.warnings("time went back")
+
+
+def test_channel_layout_changes_and_missing_channels_are_reported(ros, names):
+    h = Harness(ros, names)
+    h.send(0, 1)
+    h.send(2, names=names + ["probe4_x"])
+    h.send(3, names=[c for c in names if c != "probe3_y"])
+    arr = h.diagnostics.wait(count("missing_channels", 1), what="the block without probe3_y")
+    s = find(arr, INPUT_STATUS)
+    v = values(s)
+    assert int(v["channel_layout_changes"]) == 2 and int(v["resets"]) == 2
+    assert s.level == bytes([WARN]) and "lacks ['probe3_y']" in s.message
+    h.warnings("channel layout changed")
+
+    # an unknown channel is only seen when data arrives: accepted, then reported per block
+    assert h.set(channels=["probe1_x", "probe9_x"])[0].successful
+    h.send(4)
+    arr = h.diagnostics.wait(count("missing_channels", 2), what="the block without probe9_x")
+    assert "lacks ['probe9_x']" in find(arr, INPUT_STATUS).message
+    assert int(values(find(arr, INPUT_STATUS))["channel_layout_changes"]) == 3
+    assert [s.name for s in arr.status] == [STATUS_PREFIX + "probe1_x", STATUS_PREFIX + "probe9_x", INPUT_STATUS]
+
+
+def test_malformed_blocks_are_dropped_and_reported(ros, names):
+    h = Harness(ros, names, spectrum_length=1024, analysis_length=1024)
+    bad = sensor_block(names, 0)
+    bad.points[3].positions = bad.points[3].positions[:-1]
+    h.pub.publish(bad)
+    arr = h.diagnostics.wait(count("malformed", 1), what="the malformed block")
+    assert "point 3: positions has 11 values for 12 channels" in find(arr, INPUT_STATUS).message
+    h.pub.publish(sensor_block(names, 1, fs=1000.0))        # time_from_start at 1 kHz
+    arr = h.diagnostics.wait(count("malformed", 2), what="the block at 1 kHz")
+    assert "sample rate 1000 Hz; parameter sample_rate_hz is 2048 Hz" in find(arr, INPUT_STATUS).message
+    nan = sensor_block(names, 2)
+    nan.points[5].positions[2] = math.nan                     # probe2_x
+    h.pub.publish(nan)
+    arr = h.diagnostics.wait(count("malformed", 3), what="the block with a nan")
+    assert "non-finite readings in ['probe2_x']" in find(arr, INPUT_STATUS).message
+    h.warnings("dropped a malformed block")
+
+    h.send(3, 4, 5, 6)                      # the node keeps going: 1024 good samples, one frame
+    spec = h.spectrum.wait(what="a spectrum after the malformed blocks")
+    assert spec.layout.dim[1].size == 513
+    arr = h.diagnostics.wait(count("blocks", 7), what="7 blocks counted")
+    assert int(values(find(arr, INPUT_STATUS))["samples"]) == 4 * N
+
+
+@pytest.mark.parametrize("name, value, reason", [
+    ("spectrum_overlap", 1.5, "spectrum_overlap out of range"),
+    ("spectrum_length", 8, "spectrum_length out of range"),
+    ("update_rate_hz", 0.0, "update_rate_hz out of range"),
+    ("window", "foo", "window: 'foo' is not a window"),
+    ("channels", ["keyphasor_angle"], "channels: 'keyphasor_angle' is a keyphasor channel"),
+    ("channels", ["accel1_x"], "channels: 'accel1_x' is an accelerometer"),
+    ("channels", ["probe1_x", "probe1_x"], "channels: ['probe1_x', 'probe1_x'] has empty or repeated"),
+    ("keyphasor_speed_channel", "keyphasor_angle", "keyphasor_speed_channel: 'keyphasor_angle' is also"),
+    ("harmonic_ratio_warn", 0.9, "harmonic_ratio_warn: 0.9 is above harmonic_ratio_error = 0.5"),
+    ("displacement_pp_error_um", 100.0, "displacement_pp_warn_um: 150 is above displacement_pp_error_um"),
+    ("velocity_rms_zones_mm_s", [7.1, 2.8, 18.0], "velocity_rms_zones_mm_s: [7.1, 2.8, 18.0]; expected three"),
+    ("input_topic", "/elsewhere", "read-only parameter: input_topic"),
+])
+def test_bad_parameter_values_are_refused_with_a_reason(ros_env, name, value, reason):
+    with RosGraph() as ros:
+        node = ros.add(AnalysisNode(context=ros.context))
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and reason in result.reason, result.reason
+        assert node.get_parameter(name).value != value
+
+
+def test_parameter_service_applies_all_or_nothing(ros, names):
+    h = Harness(ros, names)
+    res = wait_future(h.params.set_parameters([Parameter("channels", Parameter.Type.STRING_ARRAY, [])])).results
+    assert not res[0].successful and res[0].reason.startswith("channels: empty")
+    fut = h.params.set_parameters_atomically([Parameter("spectrum_length", value=1024),
+                                              Parameter("window", value="foo")])
+    res = wait_future(fut).result
+    assert not res.successful and "window: 'foo'" in res.reason and "hann" in res.reason
+    assert h.node.get_parameter("spectrum_length").value == 2048 and h.node.config.spectrum_length == 2048
+
+    assert h.set(spectrum_length=1024, window="blackman")[0].successful
+    h.send(*range(4))
+    spec = h.spectrum.wait(what="a 1024-sample spectrum")
+    assert spec.layout.dim[1].size == 513
+    amp = matrix_from_msg(spec)
+    assert np.all(np.argmax(amp, axis=1) == 20)                     # 2 Hz bins
+    arr = h.diagnostics.wait(count("blocks", 4), what="4 blocks counted")
+    assert float(values(find(arr, INPUT_STATUS))["spectrum_resolution_hz"]) == 2.0
+
+
+def test_bad_start_up_values_are_refused(ros_env):
+    with RosGraph() as ros:
+        with pytest.raises(ValueError, match="window: 'foo' is not a window"):
+            AnalysisNode(context=ros.context, parameter_overrides=[Parameter("window", value="foo")])
+
+
+def test_main_runs_until_sigint_and_refuses_bad_parameters(ros_env):
+    cmd = [sys.executable, "-m", "rotor_twin.nodes.analysis", "--ros-args", "-p", "update_rate_hz:=10.0"]
+    proc = subprocess.Popen(cmd, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with RosGraph() as ros:
+            diag = Inbox()
+            ros.node("listener").create_subscription(DiagnosticArray, "/diagnostics", diag, 10)
+            ros.start()
+            arr = diag.wait(lambda a: find(a, INPUT_STATUS) is not None, timeout=30.0,
+                            what="the analysis process on /diagnostics")
+            s = find(arr, INPUT_STATUS)
+            assert s.level == bytes([STALE]) and s.message == "no block received on " + DEFAULT_INPUT
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0 and "Traceback" not in err, err
+
+    bad = subprocess.run(cmd[:-1] + ["window:=foo"], env=dict(os.environ), capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and "window: 'foo' is not a window" in bad.stderr + bad.stdout, bad.stderr
+
+
+def test_window_indicators_period_two_and_standstill():
+    """Core composition without ROS: a 0.5X component makes the orbit period-2 and the
+    sub-harmonic ratio A0.5/A1; below min speed the order indicators are nan."""
+    m = 8192
+    phi = 2 * np.pi * F_SHAFT * np.arange(m) / FS
+    a = 50e-6
+    x = np.vstack([a * np.cos(phi) + 0.3 * a * np.cos(0.5 * phi), a * np.sin(phi) + 0.3 * a * np.sin(0.5 * phi)])
+    ind = window_indicators(x, phi, np.full(m, 2 * np.pi * F_SHAFT), FS, ["p_x", "p_y"])
+    np.testing.assert_allclose(ind.subharmonic_ratio, 0.3, rtol=1e-6)
+    np.testing.assert_allclose(ind.harmonic_ratio, 0.0, atol=1e-9)
+    assert ind.period_class == ("period-2", "period-2")
+    # half-speed whirl is not synchronous: 0.3^2 / (1 + 0.3^2) of the power
+    np.testing.assert_allclose(ind.nonsynchronous_fraction, 0.09 / 1.09, rtol=1e-6)
+    slow = window_indicators(x, phi * 1e-4, np.full(m, 2 * np.pi * F_SHAFT * 1e-4), FS, ["p_x", "p_y"],
+                             min_speed_rad_s=2 * np.pi)
+    assert not slow.orders_valid and np.all(np.isnan(slow.harmonic_ratio)) and np.all(np.isnan(slow.amplitude))
