@@ -14,9 +14,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*")),
         ("share/" + package_name + "/msg_docs", glob("msg_docs/*.md")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
-    # config travels as package data too, for `pip install -e .` (no data files installed)
-    package_data={package_name: []},
     install_requires=["setuptools", "numpy", "scipy", "numba", "pyyaml"],
     zip_safe=True,
     maintainer="rotor_twin developers",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -189,8 +190,10 @@ class Rig:
 def default_rig_path() -> Path:
     """Path of the default rig file ``rig.yaml``.
 
-    Found in the installed share directory (colcon) through the ament index when available, else
-    in the package data or the source checkout.
+    Looked for, in this order: the package's share directory through the ament index (colcon
+    install, or any prefix on ``AMENT_PREFIX_PATH``), the package data, the source checkout
+    (``pip install -e .``, or running from the tree), and ``<sys.prefix>/share/rotor_twin/config``
+    (the data files of a plain ``pip install .``).
     """
     candidates = []
     try:  # colcon install: share/rotor_twin/config
@@ -200,7 +203,8 @@ def default_rig_path() -> Path:
     except Exception:  # no ament index, or package not in it
         pass
     here = Path(__file__).resolve().parent.parent
-    candidates += [here / "config", here.parent / "config"]
+    candidates += [here / "config", here.parent / "config",
+                   Path(sys.prefix) / "share" / "rotor_twin" / "config"]
     for c in candidates:
         if (c / "rig.yaml").is_file():
             return c / "rig.yaml"
