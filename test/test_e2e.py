@@ -1,0 +1,110 @@
+"""End to end: simulator and analysis as separate processes, as `rotor-twin up` runs them.
+
+The paper's finding (Sec. 3.2, Figs. 8-9): the squirrel cage weakens the nonlinearity, fewer
+harmonics. Here the harmonic ratio at the probes with bearing-only support against the same run
+switched live to the combined support (1500 rpm = 0.63 x the critical speed, the paper's first
+speed of Fig. 7/8). The model predicts it (no tuning): at 1500 rpm the ratio falls by about a
+quarter at every probe (0.053 -> 0.039 at probe2_y, measured offline with the core).
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+CHANNELS = ["probe1_y", "probe2_y", "probe3_y"]
+SETTLE_S = 2.0       # transients after a support switch decay as exp(-xi w t): e^-20 at the first mode
+WINDOW = 4096        # analysis window: 2 s
+
+
+def _wait(cond, timeout, what):
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
+def test_combined_support_has_fewer_harmonics_than_bearing_only(ros_env):
+    sim = subprocess.Popen([sys.executable, "-m", "rotor_twin.nodes.simulator", "--ros-args",
+                            "-p", "support:=bearing", "-p", "speed_rpm:=1500.0", "-p", "speed_factor:=2.0",
+                            "-p", "reduced:=true"], stderr=subprocess.PIPE, text=True)
+    ana = subprocess.Popen([sys.executable, "-m", "rotor_twin.nodes.analysis", "--ros-args",
+                            "-p", f"analysis_length:={WINDOW}", "-p", "update_rate_hz:=4.0"],
+                           stderr=subprocess.PIPE, text=True)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("e2e", context=ctx)
+    lock = threading.Lock()
+    hist: list = []          # (window_end_s, support at the time, {channel: harmonic ratio})
+    support = {"value": None, "switch_t": None}
+
+    def on_diag(msg):
+        with lock:
+            for st in msg.status:
+                v = {kv.key: kv.value for kv in st.values}
+                if st.name == "rotor_twin/simulator: solver":
+                    support["value"] = v.get("support")
+                elif st.name.startswith("rotor_twin/analysis: ") and "harmonic_ratio" in v:
+                    ch = st.name.split(": ", 1)[1]
+                    if ch in CHANNELS and v["harmonic_ratio"] != "nan":
+                        hist.append((float(v["window_end_s"]), ch, float(v["harmonic_ratio"])))
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+
+    def mean_hr(t_from):
+        with lock:
+            vals = {}
+            for t, ch, hr in hist:
+                if t - WINDOW / 2048 >= t_from:
+                    vals.setdefault(ch, []).append(hr)
+        return {ch: sum(v) / len(v) for ch, v in vals.items()} if len(vals) == len(CHANNELS) else None
+
+    try:
+        # bearing only: a full analysis window after the start transient
+        _wait(lambda: mean_hr(SETTLE_S) is not None and len(hist) >= 3 * len(CHANNELS), 120, "bearing-only indicators")
+        bearing = mean_hr(SETTLE_S)
+        # switch live through the parameter service, as `ros2 param set` does
+        cli = node.create_client(SetParameters, "/rotor_twin/simulator/set_parameters")
+        assert cli.wait_for_service(timeout_sec=10)
+        req = SetParameters.Request(parameters=[ParameterMsg(name="support", value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value="combined"))])
+        fut = cli.call_async(req)
+        _wait(fut.done, 10, "set_parameters")
+        assert fut.result().results[0].successful
+        with lock:
+            t_switch = max(t for t, _, _ in hist)
+        _wait(lambda: support["value"] == "combined", 20, "support switched")
+        _wait(lambda: mean_hr(t_switch + 0.2 + SETTLE_S) is not None, 120, "combined-support indicators")
+        combined = mean_hr(t_switch + 0.2 + SETTLE_S)
+    finally:
+        ex.shutdown()
+        th.join(timeout=10)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        for p in (sim, ana):
+            p.send_signal(2)
+        for p in (sim, ana):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    print("harmonic ratio bearing", bearing, "combined", combined)
+    # the paper's direction at every probe (measured offline: about -25 %; here at least -10 %)
+    for ch in CHANNELS:
+        assert combined[ch] < 0.9 * bearing[ch], (ch, bearing, combined)
+    assert sim.returncode == 0 and ana.returncode == 0
