@@ -108,3 +108,16 @@ def test_combined_support_has_fewer_harmonics_than_bearing_only(ros_env):
     for ch in CHANNELS:
         assert combined[ch] < 0.9 * bearing[ch], (ch, bearing, combined)
     assert sim.returncode == 0 and ana.returncode == 0
+
+
+def test_rotor_twin_up_runs_both_nodes_and_stops_cleanly(ros_env):
+    p = subprocess.run([sys.executable, "-m", "rotor_twin.cli", "up", "--support", "combined", "--speed-rpm", "2000",
+                        "--speed-factor", "2", "--reduced", "--duration", "15"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    last = p.stderr.replace("\r", "\n").strip().splitlines()
+    status = [ln for ln in last if "rpm" in ln]
+    assert status, p.stderr[-2000:]
+    assert "combined" in status[-1] and "2000 rpm" in status[-1]
+    assert "probe2_y 1X" in status[-1], status[-1]        # the analysis node's indicators arrived
+    assert "Traceback" not in p.stderr

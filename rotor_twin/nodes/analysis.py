@@ -165,7 +165,10 @@ _PARAMS = (
     _Param("analysis_length", "samples of the analysis window of ~/orders and the indicators (8192 = 4 s "
            "at 2048 Hz: 160 revolutions at 2400 rpm for the Poincare section); indicators are "
            "published once the window is full", 256, 1 << 22),
-    _Param("update_rate_hz", "rate of ~/orders, ~/indicators and /diagnostics in Hz", 0.1, 100.0),
+    _Param("update_rate_hz", "how often in Hz the node looks for new samples; indicators and orders are "
+           "computed and published once per new block (and repeated once a second without new data), so "
+           "the latency from block arrival to indicators is below 1/update_rate_hz plus the computation",
+           0.1, 100.0),
     _Param("min_speed_rpm", "below this mean shaft speed in rpm the order indicators are not computed", 0.0,
            1.0e6),
     _Param("harmonic_ratio_warn", "harmonic ratio sqrt(A2^2 + .. + A5^2) / A1 (dimensionless) from "
@@ -184,7 +187,7 @@ _PARAMS = (
 _DEFAULTS = dict(
     input_topic=DEFAULT_INPUT, keyphasor_angle_channel="keyphasor_angle",
     keyphasor_speed_channel="keyphasor_speed", sample_rate_hz=2048.0, spectrum_length=2048,
-    spectrum_overlap=0.5, window="hann", analysis_length=8192, update_rate_hz=2.0, min_speed_rpm=60.0,
+    spectrum_overlap=0.5, window="hann", analysis_length=8192, update_rate_hz=20.0, min_speed_rpm=60.0,
     harmonic_ratio_warn=0.25, harmonic_ratio_error=0.5, displacement_pp_warn_um=150.0,
     displacement_pp_error_um=300.0, velocity_rms_zones_mm_s=[2.8, 7.1, 18.0],
 )
@@ -318,6 +321,7 @@ class AnalysisNode(Node):
         self._orders_pub = self.create_publisher(Float64MultiArray, "~/orders", 10)
         self._indicators_pub = self.create_publisher(DiagnosticArray, "~/indicators", 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._last_publish = -math.inf
         self._timer = self.create_timer(1.0 / self._cfg.update_rate_hz, self._on_timer)
         self.get_logger().info(
             f"analysing {list(self._cfg.channels)} of {self._cfg.input_topic}: spectrum bins "
@@ -471,6 +475,10 @@ class AnalysisNode(Node):
             data = win.data() if full and cached is None else None
             version, n, arrival, t_end = win.version, win.n, win.arrival, win.t_end
         statuses, orders = [], None
+        now = time.monotonic()
+        if cached is not None and full and now - self._last_publish < 1.0:
+            return            # nothing new: republish the last indicators once a second only
+        self._last_publish = now
         if cached is not None:
             _, statuses, orders = cached
         elif data is not None:
