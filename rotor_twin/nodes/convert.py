@@ -78,6 +78,55 @@ def block_to_msg(names: list[str], t0: float, rate_hz: float, frame_id: str = "r
     return msg
 
 
+class BlockWriter:
+    """Block messages of one stream, built by refilling one message (the fast path).
+
+    The points of a message are created once for a block length, with their ``time_from_start``
+    set; each :meth:`fill` only stamps the header and replaces the value arrays. Publishing copies
+    the message out, so the same object can be refilled for the next block.
+    """
+
+    def __init__(self, names: list[str], rate_hz: float, frame_id: str = "rig"):
+        self.names, self.rate_hz, self.frame_id = list(names), rate_hz, frame_id
+        self._msg: JointTrajectory | None = None
+
+    def _template(self, n: int) -> JointTrajectory:
+        msg = JointTrajectory()
+        msg.header.frame_id = self.frame_id
+        msg.joint_names = self.names
+        dt_ns = 1e9 / self.rate_hz
+        points = []
+        for i in range(n):
+            ns = int(round(i * dt_ns))
+            points.append(JointTrajectoryPoint(time_from_start=Duration(sec=ns // 1_000_000_000,
+                                                                        nanosec=ns % 1_000_000_000)))
+        msg.points = points
+        return msg
+
+    def fill(self, t0: float, **fields: np.ndarray) -> JointTrajectory:
+        """The block message of samples starting at ``t0`` (s); fields as :func:`block_to_msg`."""
+        n = None
+        for k, v in fields.items():
+            if k not in FIELDS:
+                raise ValueError(f"block field: {k!r} is not one of {FIELDS}")
+            if v.ndim != 2 or v.shape[1] != len(self.names) or (n is not None and v.shape[0] != n):
+                raise ValueError(f"block field {k}: shape {v.shape} does not match {len(self.names)} channels")
+            n = v.shape[0]
+        if self._msg is None or len(self._msg.points) != n:
+            self._msg = self._template(n or 0)
+        msg = self._msg
+        msg.header.stamp = time_msg(t0)
+        c = len(self.names)
+        for k, v in fields.items():
+            raw = memoryview(np.ascontiguousarray(v, dtype=np.float64).tobytes())
+            step = 8 * c
+            for i, p in enumerate(msg.points):
+                a = array.array("d")
+                a.frombytes(raw[i * step:(i + 1) * step])
+                setattr(p, k, a)
+        return msg
+
+
 @dataclass
 class Block:
     """A received block: names, first-sample time (s), sample offsets (s) and the filled fields.

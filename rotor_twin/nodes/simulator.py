@@ -34,7 +34,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core.rig import RigConfigError, load_rig
 from ..core.sensors import stream_arrays, stream_layout
 from ..core.solver import Simulation, SolverDivergence
-from .convert import block_to_msg, joint_state, status, time_msg
+from .convert import BlockWriter, joint_state, status, time_msg
 from .env import ensure_ros_env
 
 STREAMS = ("dofs", "bearing_loads", "support", "sensors")
@@ -137,6 +137,7 @@ class SimulatorNode(Node):
 
         stream_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.pubs = {s: self.create_publisher(JointTrajectory, f"~/{s}", stream_qos) for s in STREAMS}
+        self.writers = {s: BlockWriter(self.layout[s], self.rate) for s in STREAMS}
         self.monitor_pub = self.create_publisher(JointState, "~/monitor", qos_profile_sensor_data)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.diag_pubs = [self.create_publisher(DiagnosticArray, "~/diagnostics", 10),
@@ -239,6 +240,8 @@ class SimulatorNode(Node):
             try:
                 self._step_once()
             except Exception as exc:   # keep serving parameters and reset whatever went wrong
+                if self._stop.is_set() or not self.context.ok():
+                    return             # shutting down (a signal ended the context): not an error
                 self.error = f"internal error: {type(exc).__name__}: {exc}"
                 self.get_logger().error(self.error)
 
@@ -268,7 +271,7 @@ class SimulatorNode(Node):
         if self._stop.is_set():
             return
         for s in STREAMS:
-            self.pubs[s].publish(block_to_msg(self.layout[s], t0, self.rate, **arrays[s]))
+            self.pubs[s].publish(self.writers[s].fill(t0, **arrays[s]))
         self.blocks += 1
         self._history.append((time.monotonic(), self.sim.next_sample_time))
 
