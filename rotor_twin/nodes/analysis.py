@@ -187,7 +187,7 @@ _PARAMS = (
 _DEFAULTS = dict(
     input_topic=DEFAULT_INPUT, keyphasor_angle_channel="keyphasor_angle",
     keyphasor_speed_channel="keyphasor_speed", sample_rate_hz=2048.0, spectrum_length=2048,
-    spectrum_overlap=0.5, window="hann", analysis_length=8192, update_rate_hz=20.0, min_speed_rpm=60.0,
+    spectrum_overlap=0.5, window="hann", analysis_length=8192, update_rate_hz=50.0, min_speed_rpm=60.0,
     harmonic_ratio_warn=0.25, harmonic_ratio_error=0.5, displacement_pp_warn_um=150.0,
     displacement_pp_error_um=300.0, velocity_rms_zones_mm_s=[2.8, 7.1, 18.0],
 )

@@ -25,7 +25,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / ticks      # utime + stime
 
 
-def run(seconds: float = 60.0, warmup: float = 5.0, reduced: bool = False, support: str = "combined",
+def run(seconds: float = 60.0, warmup: float = 10.0, reduced: bool = False, support: str = "combined",
         speed_rpm: float = 2375.0) -> dict:
     env = ensure_ros_env(dict(os.environ))
     os.environ.update(env)

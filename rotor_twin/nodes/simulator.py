@@ -290,6 +290,8 @@ class SimulatorNode(Node):
             late = time.monotonic() - start
             if late > self.block / self.rate / self.speed_factor:
                 self.overruns += 1           # a block started more than a block late: behind schedule
+                self.get_logger().warning(f"overrun at t = {t0:.3f} s: the block started {late * 1e3:.0f} ms "
+                                          f"late", throttle_duration_sec=1.0)
             if late > 1.0:
                 self._pace_ref = None        # give up the debt rather than race for seconds
         names = self.layout["sensors"]
