@@ -281,3 +281,25 @@ def test_after_divergence_reset_continues_the_stream(rig):
     s2 = sim.advance(300)
     assert s2.t[0] > s1.t[-1]
     np.testing.assert_allclose(np.diff(s2.t), 1 / 2048)
+
+
+@pytest.mark.parametrize("reduced", [False, True])
+def test_output_stream_survives_changes_of_propagator_and_basis(rig, reduced):
+    """Ramp (dense kernel), new speeds (new modal bases), support switch: the decimator's history
+    moves between coordinate systems; the samples must equal a dense-only run."""
+    def run(propagator):
+        sim = Simulation(rig, "bearing", speed_rpm=1800.0, reduced=reduced, propagator=propagator)
+        out = [sim.advance(300)]
+        sim.set_speed(2100.0, ramp_rpm_s=2000.0)
+        out.append(sim.advance(400))
+        sim.set_speed(2300.0)
+        out.append(sim.advance(123))
+        sim.set_support("combined")
+        out.append(sim.advance(300))
+        return np.concatenate([o.q for o in out]), np.concatenate([o.t for o in out])
+
+    qm, tm = run("modal")
+    qd, td = run("dense")
+    np.testing.assert_array_equal(tm, td)
+    np.testing.assert_allclose(np.diff(tm), 1 / 2048)
+    np.testing.assert_allclose(qm, qd, rtol=0, atol=1e-7 * np.ptp(qd, axis=0).max())

@@ -236,6 +236,21 @@ def _modal_factor(system: SolverSystem, speed_ref: float, dt: float) -> _ModalFa
                         to_qv, to_a, from_x, np.linalg.pinv(U) @ np.hstack([Kt, Ce, M]), U, k0 * (P.T @ P))
 
 
+def _modal_to_canonical(fac: _ModalFactor, rows: np.ndarray) -> np.ndarray:
+    """Rows [xr, xi, u, loads, forces] of the modal kernel -> [q, v, a, loads, forces]."""
+    m = fac.m
+    qv = rows[:, :2 * m] @ fac.to_qv
+    a = rows[:, :2 * m + 7] @ fac.to_a
+    return np.hstack([qv, a, rows[:, 2 * m + 7:]])
+
+
+def _canonical_to_modal(fac: _ModalFactor, rows: np.ndarray) -> np.ndarray:
+    """Rows [q, v, a, loads, forces] -> the modal kernel's [xr, xi, u, loads, forces]."""
+    n = fac.to_u.shape[1] // 3
+    xi = rows[:, :2 * n] @ fac.from_x.T
+    return np.hstack([xi.real, xi.imag, rows[:, :3 * n] @ fac.to_u.T, rows[:, 3 * n:]])
+
+
 @dataclass
 class Samples:
     """Output samples at the output rate, physical layout of the combined model.
@@ -335,6 +350,9 @@ class Simulation:
         # the decimator works in solver coordinates (fewer channels for the reduced model; the
         # filter is linear, so it commutes with the transformation to physical DOFs)
         self.decimator = Decimator(self._solver_channels(), STAGE1, self.steps_per_sample // STAGE1)
+        # coordinates of the decimator's channels: None = [q, v, a] in solver coordinates, or the
+        # modal factor whose [xr, xi, u] the modal kernel writes (converted only when it changes)
+        self._space = None
         self._acc = np.zeros(0)
         self._acc_count = np.zeros(1, np.int64)
         self._points: deque = deque()
@@ -424,6 +442,24 @@ class Simulation:
             F[2 * b:2 * b + 2] = Fb
         return np.concatenate([self.z, loads, F])
 
+    def _to_canonical(self, rows: np.ndarray) -> np.ndarray:
+        """Rows in the decimator's current coordinates -> [q, v, a, loads, forces]."""
+        return rows if self._space is None else _modal_to_canonical(self._space, rows)
+
+    def _enter_space(self, space) -> None:
+        """Move the decimator's history into the coordinates of ``space`` (None or a modal factor)."""
+        if space is self._space:
+            return
+        old = self._space
+
+        def convert(rows):
+            canon = rows if old is None else _modal_to_canonical(old, rows)
+            return canon if space is None else _canonical_to_modal(space, canon)
+
+        n_ch = self._solver_channels() if space is None else 2 * space.m + 7 + 2 * self.rig.bearing.balls + 4
+        self.decimator.transform(convert, n_ch)
+        self._space = space
+
     def _solver_channels(self) -> int:
         return 3 * self.system.n + 2 * self.rig.bearing.balls + 4
 
@@ -491,6 +527,7 @@ class Simulation:
         """Gravitational acceleration in m/s^2 (0 switches gravity off)."""
         self.rig = self.rig.with_values(gravity=gravity)
         support = self.support
+        self._enter_space(None)      # the factors are rebuilt: history back to [q, v, a]
         self._build(support)
         self._refresh()
 
@@ -499,6 +536,7 @@ class Simulation:
         support = Support.parse(support)
         if support is self.support:
             return
+        self._enter_space(None)
         q = self.system.to_physical(self.z[:self.system.n]).copy()
         v = self.system.to_physical(self.z[self.system.n:2 * self.system.n]).copy()
         acc = self._physical_rows(self._acc[None, :])[0]
@@ -585,7 +623,7 @@ class Simulation:
 
     CHUNK = 81 * 256   # steps per kernel call at most: keeps output buffers in cache
 
-    def _run_steps(self, n_steps: int, out_rows: list) -> None:
+    def _run_steps(self, n_steps: int) -> None:
         """Advance n_steps solver steps, splitting at ramp ends, refactorisations and chunks."""
         left = n_steps
         while left > 0:
@@ -602,10 +640,10 @@ class Simulation:
             else:
                 alpha, seg, w_ref = 0.0, min(left, self.CHUNK), w0
             fac = self._get_factor(w_ref, ramping=alpha != 0.0)
-            self._kernel(seg, fac, w0, alpha, w_ref, out_rows)
+            self._kernel(seg, fac, w0, alpha, w_ref)
             left -= seg
 
-    def _kernel(self, n_steps: int, fac: _Factor, w0: float, alpha: float, w_ref: float, out_rows: list) -> None:
+    def _kernel(self, n_steps: int, fac, w0: float, alpha: float, w_ref: float) -> None:
         s = self.system
         rig = self.rig
         time_par = np.array([self.phi, w0, alpha, w_ref, rig.disk.unbalance, rig.disk.unbalance_phase])
@@ -617,8 +655,10 @@ class Simulation:
             raise RuntimeError("internal: output accumulator does not match the system")
         points = np.empty((n_steps // self.steps_per_sample + 2, 4))
         if isinstance(fac, _ModalFactor):
+            self._enter_space(fac)
             n_out, n_pts, code, err_step, where, out = self._run_modal(n_steps, fac, time_par, bear, w_ref, points)
         else:
+            self._enter_space(None)
             out = np.empty((n_steps // STAGE1 + 2, nch))
             e = fac.Sinv @ self._fvec
             n_out, n_pts, code, err_step, where = kernels.newmark_segment(
@@ -627,8 +667,8 @@ class Simulation:
                 self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
             self._fvec = fac.S @ e
             out = out[:n_out].copy()
-        if n_out:
-            out_rows.append(out)
+        if n_out:   # pushed at once, in the coordinates this kernel wrote (before any error is raised)
+            self.decimator.push(out)
         first_pt = (self.step // self.steps_per_sample) + 1
         for i in range(n_pts):
             self._points.append((first_pt + i, *points[i]))
@@ -654,7 +694,7 @@ class Simulation:
     def _run_modal(self, n_steps: int, fac: _ModalFactor, time_par, bear, w_ref: float, points):
         """One segment through the modal kernel; state, accumulator and rows in and out of its basis."""
         s = self.system
-        n, m = s.n, fac.m
+        n = s.n
         xi = fac.from_x @ self.z[:2 * n]
         xr, xim = np.ascontiguousarray(xi.real), np.ascontiguousarray(xi.imag)
         u_prev = fac.to_u @ self.z
@@ -668,28 +708,17 @@ class Simulation:
             self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
         n_out = res[0]
 
-        def canonical(rows):
-            qv = rows[:, :2 * m] @ fac.to_qv
-            a = rows[:, :2 * m + 7] @ fac.to_a
-            return np.hstack([qv, a, rows[:, 2 * m + 7:]])
-
-        state = canonical(np.concatenate([xr, xim, u_prev])[None, :])[0]
+        state = _modal_to_canonical(fac, np.concatenate([xr, xim, u_prev])[None, :])[0]
         self.z = np.ascontiguousarray(state[:3 * n])
         self._fvec = fac.U @ u_prev - fac.kPtP @ self.z[:n]
-        self._acc = canonical(acc[None, :])[0]
-        rows = canonical(out[:n_out]) if n_out else out[:0]
-        return (*res, rows)
+        self._acc = _modal_to_canonical(fac, acc[None, :])[0]
+        return (*res, out[:n_out].copy())
 
     def run_steps(self, n_steps: int) -> None:
         """Advance ``n_steps`` solver steps, feeding the decimator (outputs kept for advance)."""
         while n_steps > 0:
-            rows: list = []
             seg = min(n_steps, self.CHUNK)
-            try:
-                self._run_steps(seg, rows)
-            finally:   # on divergence too: what was computed up to the last good step stays in
-                for r in rows:
-                    self.decimator.push(r)
+            self._run_steps(seg)
             n_steps -= seg
 
     def advance(self, n_samples: int) -> Samples:
@@ -706,7 +735,7 @@ class Simulation:
         if target_step > self.step:
             self.run_steps(target_step - self.step)
         k0, y = self.decimator.pop(n_samples)
-        y = self._physical_rows(y)
+        y = self._physical_rows(self._to_canonical(y))
         pts = []
         while self._points and self._points[0][0] < k0 + n_samples:
             p = self._points.popleft()
