@@ -17,9 +17,14 @@ import time
 import zipfile
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread: the solver's small matrix products between kernel calls paid more for waking
+# an OpenBLAS pool (about 1 ms a call) than the products cost. Set before numpy is imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from .core.rig import RigConfigError, load_rig, rig_summary
+import numpy as np  # noqa: E402
+
+from .core.rig import RigConfigError, load_rig, rig_summary  # noqa: E402
 
 
 class Progress:
