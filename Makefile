@@ -19,7 +19,8 @@ $(STAMP): requirements.txt setup.py
 run: venv
 	$(VENV)/bin/rotor-twin up --support combined --speed-rpm 2000
 
-# Fast suite (about 10 min on 2 cores); slow validation behind the `slow` marker: make test-slow.
+# Fast suite (about 2 min on 2 cores); slow validation behind the `slow` marker: make test-slow
+# (about 30 s; CI runs both).
 test: venv
 	$(PY) -m pytest -q -m "not slow" test
 
