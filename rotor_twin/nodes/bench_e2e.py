@@ -8,14 +8,13 @@ time from /proc), and the analysis node's latency from block arrival to indicato
 from __future__ import annotations
 
 import os
-import signal
 import statistics
 import subprocess
-import sys
 import threading
 import time
 
 from .env import ensure_ros_env
+from .processes import Listener, node_command, stop_processes
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -29,18 +28,15 @@ def run(seconds: float = 60.0, warmup: float = 10.0, reduced: bool = False, supp
         speed_rpm: float = 2375.0) -> dict:
     env = ensure_ros_env(dict(os.environ))
     os.environ.update(env)
-    sim_cmd = [sys.executable, "-m", "rotor_twin.nodes.simulator", "--ros-args", "-p", f"support:={support}",
-               "-p", f"speed_rpm:={speed_rpm}", "-p", "speed_factor:=1.0", "-p", f"reduced:={'true' if reduced else 'false'}"]
-    ana_cmd = [sys.executable, "-m", "rotor_twin.nodes.analysis"]
+    sim_cmd = node_command("rotor_twin.nodes.simulator", {"support": support, "speed_rpm": float(speed_rpm),
+                                                          "speed_factor": 1.0, "reduced": "true" if reduced else "false"})
+    ana_cmd = node_command("rotor_twin.nodes.analysis", {})
     procs = {"simulator": subprocess.Popen(sim_cmd, env=env), "analysis": subprocess.Popen(ana_cmd, env=env)}
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
 
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("bench_e2e", context=ctx)
+    listener = Listener("bench_e2e")
+    node = listener.node
     clock: list = []
     sim_diag: dict = {}
     latencies: list = []
@@ -63,10 +59,7 @@ def run(seconds: float = 60.0, warmup: float = 10.0, reduced: bool = False, supp
 
     node.create_subscription(Clock, "/clock", on_clock, 100)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    spin = threading.Thread(target=ex.spin, daemon=True)
-    spin.start()
+    listener.start()
     try:
         t0 = time.monotonic()
         while not clock and time.monotonic() - t0 < 120:
@@ -93,16 +86,6 @@ def run(seconds: float = 60.0, warmup: float = 10.0, reduced: bool = False, supp
             "analysis_latency_ms": ({"median": statistics.median(lat), "max": max(lat), "n": len(lat)} if lat else None),
         }
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        ex.shutdown()
-        spin.join(timeout=5)
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        stop_processes(procs.values())
+        listener.close()
     return result

@@ -16,15 +16,9 @@ import threading
 import time
 
 from .env import ensure_ros_env
+from .processes import Listener, node_command, stop_processes
 
 MIDSPAN_CHANNEL = "probe2_y"
-
-
-def _node_cmd(module: str, params: dict) -> list[str]:
-    cmd = [sys.executable, "-m", module, "--ros-args"]
-    for k, v in params.items():
-        cmd += ["-p", f"{k}:={v}"]
-    return cmd
 
 
 def _format(v: float | str, fmt: str) -> str:
@@ -42,21 +36,17 @@ def run(args) -> int:
                   "reduced": "true" if args.reduced else "false"}
     if args.clearance_um is not None:
         sim_params["clearance_um"] = float(args.clearance_um)
-    procs = [subprocess.Popen(_node_cmd("rotor_twin.nodes.simulator", sim_params), env=env),
-             subprocess.Popen(_node_cmd("rotor_twin.nodes.analysis", {}), env=env)]
+    procs = [subprocess.Popen(node_command("rotor_twin.nodes.simulator", sim_params), env=env),
+             subprocess.Popen(node_command("rotor_twin.nodes.analysis", {}), env=env)]
     stop = threading.Event()
 
     def on_signal(signum, frame):
         stop.set()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
 
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("up_status", namespace="rotor_twin", context=ctx)
+    listener = Listener("up_status", namespace="rotor_twin")
     state: dict = {}
 
     def on_diag(msg):
@@ -67,11 +57,8 @@ def run(args) -> int:
             elif st.name == f"rotor_twin/analysis: {MIDSPAN_CHANNEL}":
                 state["probe"] = (st, values)
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 20)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    spin = threading.Thread(target=ex.spin, daemon=True)
-    spin.start()
+    listener.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 20)
+    listener.start()
     t_end = time.monotonic() + args.duration if args.duration else math.inf
     code = 0
     try:
@@ -96,18 +83,8 @@ def run(args) -> int:
             stop.wait(1.0)
         sys.stderr.write("\n")
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        ex.shutdown()
-        spin.join(timeout=5)
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        stop_processes(procs)
+        listener.close()
         for s, h in old.items():
             signal.signal(s, h)
     bad = [p.returncode for p in procs if p.returncode not in (0, -signal.SIGINT)]
