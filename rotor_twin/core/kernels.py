@@ -22,7 +22,7 @@ from ._jit import REDUCE, njit
 OK, NON_FINITE, PENETRATION, NEWTON = 0, 1, 2, 3
 
 
-@njit
+@njit(inline="always")
 def hertz_bearing(rx, ry, cc, sc, cos_a, sin_a, kb, r0, loads, out):
     """Force of one bearing on the shaft and its Jacobian, ball loads in ``loads``.
 
@@ -71,7 +71,7 @@ def _small_rotation(a):
     return c, s
 
 
-@njit
+@njit(inline="always")
 def solve_small(A, b, x):
     """Solve A x = b in place for a small dense system (Gaussian elimination, partial pivoting).
 
