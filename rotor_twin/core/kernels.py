@@ -104,6 +104,40 @@ def solve_small(A, b, x):
     return True
 
 
+
+@njit(inline="always")
+def invert_small(A, Ainv):
+    """Ainv = A^-1 for a small dense matrix (Gauss-Jordan, partial pivoting); A is overwritten."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            Ainv[i, j] = 1.0 if i == j else 0.0
+    for k in range(n):
+        p = k
+        big = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > big:
+                big = abs(A[i, k])
+                p = i
+        if big == 0.0:
+            return False
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+                Ainv[k, j], Ainv[p, j] = Ainv[p, j], Ainv[k, j]
+        d = 1.0 / A[k, k]
+        for j in range(n):
+            A[k, j] *= d
+            Ainv[k, j] *= d
+        for i in range(n):
+            if i != k:
+                f = A[i, k]
+                if f != 0.0:
+                    for j in range(n):
+                        A[i, j] -= f * A[k, j]
+                        Ainv[i, j] -= f * Ainv[k, j]
+    return True
+
 @njit
 def newmark_segment(n_steps, z, e, A, s_g, s_ux, s_uy, Bg, gcols, W, H, ishaft, isc, dt, time_par, bear_par,
                     cos_a, sin_a, r_hist, newton_par, acc, acc_count, stage1, out, point_every,
@@ -352,7 +386,7 @@ def fir_decimate(buf, h, base, step, nk, out):
 @njit(fastmath=REDUCE)
 def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, k0, dt, time_par, bear_par,
                   cos_a, sin_a, r_hist, newton_par, acc, acc_count, stage1, out, point_every, step0, points,
-                  stats, loads_now):
+                  stats, loads_now, Jinv, jinv_age):
     """Advance the Newmark scheme ``n_steps`` steps in the eigenbasis of its linear propagator.
 
     The linear part of the average-acceleration recurrence, ``x' = Phi x + B (u + u')`` on the
@@ -370,8 +404,13 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
         along contiguous rows); C_r, C_i : (4, m) output map
         (conjugate pairs counted twice); H : (4, 4) = Re(C B[:, 3:]).
     u_prev : (7,) inputs at the current step, in/out.
+    Jinv : (4, 4) inverse of the Newton Jacobian in use, and jinv_age : (1,) int64 steps since it
+        was formed (in/out: a large age forces a new one).
     acc : (2 m + 7 + 2 N + 4,) stage-1 sums of [xr, xi, u, ball loads, bearing forces], in/out.
-    Other arguments as :func:`newmark_segment`.
+    Other arguments as :func:`newmark_segment`. The Newton iteration reuses the inverse of its
+    4 x 4 Jacobian for up to 9 steps (modified Newton; refreshed at once when a step needs a second
+    iteration): the contact stiffness changes little in 9 steps and the first correction is
+    of order 1e-11 m, so the converged point is the same to far below the tolerance.
 
     Returns
     -------
@@ -413,6 +452,7 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
     dmax_b = np.zeros(2)
     loaded = np.zeros(2)
     uk = np.empty(7)
+    age = jinv_age[0]
     n_out = 0
     n_pts = 0
     w_prev = w0
@@ -480,11 +520,16 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
                 ft[i] = F[i] + k0 * r[i]
             for i in range(4):
                 R[i] = r[i] - r_lin[i] - (H[i, 0] * ft[0] + H[i, 1] * ft[1] + H[i, 2] * ft[2] + H[i, 3] * ft[3])
-                for j in range(4):
-                    b0 = 2 * (j // 2)        # Jf is block diagonal: bearing j // 2
-                    Jr[i, j] = (1.0 if i == j else 0.0) - (H[i, b0] * Jf[b0, j] + H[i, b0 + 1] * Jf[b0 + 1, j])
-            if not solve_small(Jr, R, dr):
-                break
+            if age >= 9 or it > 1:
+                for i in range(4):
+                    for j in range(4):
+                        b0 = 2 * (j // 2)
+                        Jr[i, j] = (1.0 if i == j else 0.0) - (H[i, b0] * Jf[b0, j] + H[i, b0 + 1] * Jf[b0 + 1, j])
+                if not invert_small(Jr, Jinv):
+                    break
+                age = 0
+            for i in range(4):
+                dr[i] = Jinv[i, 0] * R[0] + Jinv[i, 1] * R[1] + Jinv[i, 2] * R[2] + Jinv[i, 3] * R[3]
             step_max = 0.0
             for i in range(4):
                 r[i] -= dr[i]
@@ -516,6 +561,8 @@ def modal_segment(n_steps, xr, xi, lam_r, lam_i, B_r, B_i, C_r, C_i, H, u_prev, 
             time_par[0] = phi
             acc[:] = acc_l
             return n_out, n_pts, NEWTON, s, -1
+        age += 1
+        jinv_age[0] = age
         stats[0] += it
         if it > stats[1]:
             stats[1] = it

@@ -41,6 +41,7 @@ OUTPUT_RATE = 2048.0            # Hz, the rig's DAQ rate (LMS front end, paper S
 STEPS_PER_SAMPLE = 81           # 2048 * 81 = 165888 Hz solver rate
 DEFAULT_DT = 1.0 / (OUTPUT_RATE * STEPS_PER_SAMPLE)  # 6.03e-6 s, the paper's converged step
 STAGE1 = 9                      # boxcar stage of the decimator (solver steps per stage-1 sample)
+FRESH = 1 << 30                 # age of the Newton Jacobian that forces a new one
 
 
 class SolverDivergence(RuntimeError):
@@ -343,6 +344,8 @@ class Simulation:
         self.phi = 0.0
         self.step = 0                        # global step index of the current state
         self.stats = np.zeros(4)
+        self._jinv = np.zeros((4, 4))          # modal kernel: the Newton Jacobian's inverse in use
+        self._jinv_age = np.array([FRESH], np.int64)
         self._build(Support.parse(support))
         self._set_state(self.system.from_physical(self._static()), np.zeros(self.system.n))
         nb = rig.bearing.balls
@@ -420,6 +423,7 @@ class Simulation:
         self.z = np.ascontiguousarray(np.concatenate([c, v, a]))
         # all forces at this step (the recurrence needs them, see the module notes)
         self._fvec = s.gravity + fu + self._nonlinear(c)
+        self._jinv_age[0] = FRESH
         r = np.empty(4)
         for i in range(4):
             r[i] = c[s.ishaft[i]] - (c[s.isc[i]] if s.isc[i] >= 0 else 0.0)
@@ -450,6 +454,7 @@ class Simulation:
         """Move the decimator's history into the coordinates of ``space`` (None or a modal factor)."""
         if space is self._space:
             return
+        self._jinv_age[0] = FRESH             # the Newton Jacobian depends on the factor
         old = self._space
 
         def convert(rows):
@@ -705,7 +710,8 @@ class Simulation:
         res = kernels.modal_segment(
             n_steps, xr, xim, fac.lam_r, fac.lam_i, fac.B_r, fac.B_i, fac.C_r, fac.C_i, fac.H, u_prev,
             SPLIT_STIFFNESS, self.dt, time_par, bear, self._cos_a, self._sin_a, self._r_hist, self.newton, acc,
-            self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
+            self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads,
+            self._jinv, self._jinv_age)
         n_out = res[0]
 
         state = _modal_to_canonical(fac, np.concatenate([xr, xim, u_prev])[None, :])[0]
