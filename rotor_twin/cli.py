@@ -231,7 +231,8 @@ def cmd_bench(args) -> int:
                      for c in cases)
     if "memory" in payload:
         m = payload["memory"]
-        text += f"\nmemory: {m['simulated_s']:g} s simulated, peak RSS {m['peak_rss_mb']:.0f} MB"
+        text += (f"\nmemory: {m['simulated_s']:g} s simulated, RSS at the end {m['rss_at_end_mb']:.0f} MB, "
+                 f"peak {m['peak_rss_mb']:.0f} MB")
     _emit(args, payload, text)
     return 0
 
@@ -244,7 +245,14 @@ def _memory_case(rig, seconds: float) -> dict:
     sim = Simulation(rig, "combined", speed_rpm=2375.0, reduced=True)
     run_for(sim, seconds, progress=Progress("memory"))
     rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {"simulated_s": seconds, "peak_rss_mb": rss_kb / 1024.0, "model": "reduced", "support": "combined"}
+    current = float("nan")
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                current = int(line.split()[1]) / 1024.0
+    # the peak includes numba compiling the kernels when its cache is cold
+    return {"simulated_s": seconds, "peak_rss_mb": rss_kb / 1024.0, "rss_at_end_mb": current,
+            "model": "reduced", "support": "combined"}
 
 
 def cmd_up(args) -> int:

@@ -24,19 +24,28 @@ def test_combined_support_lowers_the_runup_peak(rig):
 
 
 def test_memory_does_not_grow_with_simulated_time():
+    """Resident memory after 5 s and after 35 s more of a streaming run: flat, and under 300 MB.
+
+    The current resident set (VmRSS), not the peak: the peak includes numba compiling the kernels
+    when its cache is cold (about 350 MB on a fresh clone, once).
+    """
     code = """
-import resource
 from rotor_twin.core.rig import load_rig
 from rotor_twin.core.solver import Simulation
 from rotor_twin.studies import run_for
+
+def rss_mb():
+    for line in open('/proc/self/status'):
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024
+
 sim = Simulation(load_rig(), 'combined', speed_rpm=2375.0, reduced=True)
 run_for(sim, 5.0)
-a = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+a = rss_mb()
 run_for(sim, 30.0)
-b = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(a, b)
+print(a, rss_mb())
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    a, b = (int(x) / 1024 for x in out.split())
+    a, b = (float(x) for x in out.split())
     assert b - a < 20, (a, b)        # MB: streaming, nothing kept per sample
     assert b < 300, b
