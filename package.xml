@@ -24,6 +24,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- rosbags (recorder, offline tools) has no rosdep key: pip install rosbags (requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -27,6 +27,7 @@ setup(
             "rotor-twin = rotor_twin.cli:main",
             "simulator = rotor_twin.nodes.simulator:main",
             "analysis = rotor_twin.nodes.analysis:main",
+            "recorder = rotor_twin.nodes.recorder:main",
         ],
     },
 )

@@ -329,6 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--speed-factor", type=_nonneg, default=1.0, help="1 real time, 0 as fast as possible")
     sp.add_argument("--reduced", action="store_true", help="Craig-Bampton reduced model")
     sp.add_argument("--duration", type=_positive(float), help="stop after this many wall seconds")
+    sp.add_argument("--record", metavar="DIR", help="also record every stream into a new bag (rosbag2, MCAP) "
+                    "under DIR; msg_docs/recorder.md")
     sp.set_defaults(func=cmd_up)
 
     sp = sub.add_parser("bench", help="speed factor of the solver, full and reduced, both supports")

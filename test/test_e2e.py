@@ -121,3 +121,31 @@ def test_rotor_twin_up_runs_both_nodes_and_stops_cleanly(ros_env):
     assert "combined" in status[-1] and "2000 rpm" in status[-1]
     assert "probe2_y 1X" in status[-1], status[-1]        # the analysis node's indicators arrived
     assert "Traceback" not in p.stderr
+
+
+def test_rotor_twin_up_record_writes_a_continuous_bag(ros_env, tmp_path):
+    """``up --record``: the recorder starts first and stops last, so the bag holds every block the
+    simulator published, without a gap, and closes cleanly (metadata.yaml written)."""
+    from rotor_twin.offline import bag
+
+    p = subprocess.run([sys.executable, "-m", "rotor_twin.cli", "up", "--support", "bearing", "--speed-rpm", "1500",
+                        "--reduced", "--duration", "10", "--record", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "Traceback" not in p.stderr
+    (bag_dir,) = [d for d in tmp_path.iterdir() if d.is_dir()]
+    topics = bag.list_topics(bag_dir)
+    sensors = topics["/rotor_twin/simulator/sensors"]
+    assert sensors.message_count >= 10, topics
+    cont = bag.continuity(bag.read_blocks(bag_dir, "/rotor_twin/simulator/sensors"))
+    assert cont.ok and cont.rate_hz == pytest.approx(2048.0), str(cont)
+    assert topics["/diagnostics"].message_count > 0
+
+
+def test_rotor_twin_up_record_into_an_unwritable_place_refuses_with_the_path(ros_env, tmp_path):
+    target = tmp_path / "file_not_dir"
+    target.write_text("x")
+    p = subprocess.run([sys.executable, "-m", "rotor_twin.cli", "up", "--reduced", "--duration", "5",
+                        "--record", str(target)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1
+    assert str(target) in p.stderr and "recorder did not start" in p.stderr, p.stderr[-2000:]

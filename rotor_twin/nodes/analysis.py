@@ -28,13 +28,10 @@ from collections import deque
 from dataclasses import dataclass, fields
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
@@ -44,7 +41,7 @@ from ..analysis.indicators import ERROR, OK, WARN, SeverityZones, level_from_thr
 from ..analysis.spectra import RunningSpectrum
 from ..analysis.window import ORDERS, WindowIndicators, window_indicators, xy_pairs
 from .convert import BlockError, matrix_msg, msg_to_block, status
-from .env import ensure_ros_env
+from .lifecycle import run_node
 
 #: Column labels of ``~/orders`` (dim1 'quantity'): amplitudes in m, then phases in rad.
 ORDER_QUANTITIES = tuple(f"A{k:g}" for k in ORDERS) + tuple(f"phase{k:g}" for k in ORDERS)
@@ -567,24 +564,7 @@ class AnalysisNode(Node):
 
 def main(args=None) -> None:
     """Run the analysis node until Ctrl-C or shutdown (console script ``analysis``)."""
-    ensure_ros_env()
-    rclpy.init(args=args)
-    node = None
-    executor = SingleThreadedExecutor()
-    try:
-        node = AnalysisNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, InvalidParameterValueException) as exc:
-        get_logger("rotor_twin.analysis").fatal(str(exc))
-        raise SystemExit(2)
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(AnalysisNode, "analysis", (ValueError, InvalidParameterValueException), args=args)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ Spectra and order tables are ``std_msgs/Float64MultiArray`` (channel x bin, row 
 from __future__ import annotations
 
 import array
-from dataclasses import dataclass, field
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -18,7 +17,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-FIELDS = ("positions", "velocities", "accelerations", "effort")
+# the ROS-free half of the contract (also used by rotor_twin.offline): re-exported here
+from ..streams import FIELDS, Block, BlockError, msg_to_block, time_value
+
+__all__ = ["FIELDS", "Block", "BlockError", "msg_to_block", "time_value", "time_msg", "block_to_msg", "BlockWriter",
+           "joint_state", "matrix_msg", "matrix_from_msg", "status"]
 
 
 def time_msg(t: float) -> Time:
@@ -28,11 +31,6 @@ def time_msg(t: float) -> Time:
     if nsec >= 1_000_000_000:
         sec, nsec = sec + 1, nsec - 1_000_000_000
     return Time(sec=sec, nanosec=nsec)
-
-
-def time_value(stamp) -> float:
-    """Seconds of a builtin_interfaces/Time or Duration."""
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def _doubles(values: np.ndarray) -> array.array:
@@ -125,67 +123,6 @@ class BlockWriter:
                 a.frombytes(raw[i * step:(i + 1) * step])
                 setattr(p, k, a)
         return msg
-
-
-@dataclass
-class Block:
-    """A received block: names, first-sample time (s), sample offsets (s) and the filled fields.
-
-    Each field is an array of shape (c, n) (channels first, as the analysis functions take it).
-    """
-
-    names: list[str]
-    t0: float
-    offsets: np.ndarray
-    fields: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def n(self) -> int:
-        return self.offsets.shape[0]
-
-    def rate_hz(self) -> float | None:
-        """Sample rate from the offsets (None for fewer than 2 samples or uneven offsets)."""
-        if self.n < 2:
-            return None
-        d = np.diff(self.offsets)
-        if np.max(np.abs(d - d.mean())) > 1.5e-9 + 1e-6 * d.mean():   # offsets are whole nanoseconds
-            return None
-        return 1.0 / d.mean()
-
-
-class BlockError(ValueError):
-    """A block message that does not follow the contract; the message says what is wrong."""
-
-
-def msg_to_block(msg: JointTrajectory) -> Block:
-    """Arrays from a block message; raises BlockError naming what is malformed."""
-    names = list(msg.joint_names)
-    c = len(names)
-    if c == 0:
-        raise BlockError("joint_names is empty")
-    if len(set(names)) != c:
-        raise BlockError("joint_names has duplicates")
-    n = len(msg.points)
-    offsets = np.empty(n)
-    filled = None
-    data: dict[str, list] = {}
-    for i, p in enumerate(msg.points):
-        here = tuple(k for k in FIELDS if len(getattr(p, k)))
-        if filled is None:
-            filled = here
-            data = {k: [] for k in here}
-        elif here != filled:
-            raise BlockError(f"point {i} fills {here}, point 0 fills {filled}")
-        for k in here:
-            v = getattr(p, k)
-            if len(v) != c:
-                raise BlockError(f"point {i}: {k} has {len(v)} values for {c} channels")
-            data[k].append(np.frombuffer(v, dtype=np.float64) if isinstance(v, array.array) else np.asarray(v, float))
-        offsets[i] = time_value(p.time_from_start)
-    if n > 1 and np.any(np.diff(offsets) <= 0):
-        raise BlockError("time_from_start does not increase")
-    fields_ = {k: np.array(v).T for k, v in data.items()}
-    return Block(names, time_value(msg.header.stamp), offsets, fields_)
 
 
 def joint_state(names: list[str], t: float, positions: np.ndarray) -> JointState:

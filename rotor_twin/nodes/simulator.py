@@ -19,10 +19,8 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -35,7 +33,7 @@ from ..core.rig import RigConfigError, load_rig
 from ..core.sensors import stream_arrays, stream_layout
 from ..core.solver import Simulation, SolverDivergence
 from .convert import BlockWriter, joint_state, status, time_msg
-from .env import ensure_ros_env
+from .lifecycle import run_node
 
 STREAMS = ("dofs", "bearing_loads", "support", "sensors")
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
@@ -351,22 +349,8 @@ class SimulatorNode(Node):
 
 
 def main(args=None) -> None:
-    ensure_ros_env()
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimulatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RigConfigError, ValueError) as exc:
-        print(f"simulator: {exc}", flush=True)
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the simulator node until Ctrl-C or shutdown (console script ``simulator``)."""
+    run_node(SimulatorNode, "simulator", (RigConfigError, ValueError), close=lambda node: node.stop(), args=args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,74 @@
+"""One ``main()`` for every node process: init, spin, stop on a signal, exit codes.
+
+rclpy's SIGINT/SIGTERM handler shuts the context down from inside the executor's wait; depending
+on where the wait is, spin then ends with ``ExternalShutdownException``, a ``KeyboardInterrupt``
+(Python's own handler runs too), or an ``RCLError``/``RuntimeError`` "context is not valid". All
+three are a normal stop once the context is no longer ok; anything else is a bug and propagates.
+The node's ``close`` then runs with SIGINT and SIGTERM ignored, so that a late interrupt cannot
+cut a bag or a status message short (SIGKILL still ends the process).
+
+Exit codes: 0 a normal stop; 2 a configuration error (message on stderr, prefixed with the
+node's name); 1 if ``close`` reports that it could not finish its work (a bag left unclosed).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+from contextlib import suppress
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from .env import ensure_ros_env
+
+
+def _close_uninterrupted(close: Callable[[], object]) -> object:
+    """``close()`` with SIGINT and SIGTERM ignored; an interrupt that slipped in first is retried."""
+    while True:
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            return close()
+        except KeyboardInterrupt:
+            continue
+
+
+def run_node(factory: Callable[[], object], name: str, config_errors: tuple = (),
+             close: Callable[[object], object] | None = None, args=None) -> None:
+    """Build the node with ``factory()`` and spin it until shutdown; raises SystemExit on failure.
+
+    ``config_errors``: exception types that mean bad configuration (exit 2, message on stderr).
+    ``close(node)``: run once after spinning, before the node is destroyed; returning ``False``
+    makes the exit code 1.
+    """
+    ensure_ros_env()
+    rclpy.init(args=args)
+    context = rclpy.get_default_context()
+    node = None
+    executor = SingleThreadedExecutor()
+    code = 0
+    try:
+        node = factory()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except config_errors as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except Exception:
+        if context.ok():
+            raise
+        # a signal shut the context down in the middle of a wait: a normal stop
+    finally:
+        if node is not None:
+            if close is not None and _close_uninterrupted(lambda: close(node)) is False:
+                code = code or 1
+            with suppress(Exception):
+                executor.shutdown()
+            with suppress(Exception):
+                node.destroy_node()
+        rclpy.try_shutdown()
+    if code:
+        raise SystemExit(code)

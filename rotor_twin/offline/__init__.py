@@ -1,0 +1,1 @@
+"""Offline tools of rotor_twin: reading recorded bags without a running ROS graph (no rclpy)."""
