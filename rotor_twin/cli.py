@@ -1,4 +1,4 @@
-"""The ``rotor-twin`` command: modal, simulate, runup, calibrate, bench, up.
+"""The ``rotor-twin`` command: modal, simulate, runup, calibrate, bench, up, report, sweep, reproduce.
 
 Thin over :mod:`rotor_twin.core` and :mod:`rotor_twin.studies`. With ``--json`` each command prints
 one JSON object on stdout (SI units, plus ``rig``: what is needed to rebuild the rotor); progress
@@ -261,6 +261,134 @@ def cmd_up(args) -> int:
     return run(args)
 
 
+def cmd_report(args) -> int:
+    from .offline.report import BagError, describe, make_report
+
+    bar = Progress("report")
+    try:
+        res, _ = make_report(args.bag, args.out, rig=_rig(args), topics_prefix=args.topics_prefix,
+                             channels=args.channel, progress=bar)
+    except BagError as exc:
+        print(f"rotor-twin report: {exc}", file=sys.stderr)
+        return 2
+    _emit(args, res, describe(res))
+    return 0
+
+
+def _number_list(low_open: bool):
+    """Type of a comma-separated list of numbers >= 0 (or > 0 with ``low_open``)."""
+    rule = "> 0" if low_open else ">= 0"
+
+    def conv(text):
+        values = []
+        for item in text.split(","):
+            try:
+                v = float(item)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{item!r} in {text!r} is not a number; expected a "
+                                                 f"comma-separated list such as 0,5,10") from None
+            if not math.isfinite(v) or v < 0 or (low_open and v == 0):
+                raise argparse.ArgumentTypeError(f"{item!r} in {text!r} is not allowed; every value must be {rule}")
+            values.append(v)
+        return values
+    return conv
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import SweepInterrupted, SweepSpec, run_sweep
+    from .sweep_figures import write_figures
+
+    rig = _rig(args)
+    if args.speeds_rpm is not None:
+        if (args.from_rpm, args.to_rpm, args.points) != (None, None, None):
+            raise ValueError("--speeds-rpm: give either --speeds-rpm or --from-rpm/--to-rpm/--points, not both")
+        speeds = args.speeds_rpm
+    else:
+        if args.from_rpm is None or args.to_rpm is None:
+            raise ValueError("--from-rpm and --to-rpm are both required (or --speeds-rpm LIST)")
+        n = 20 if args.points is None else args.points
+        if args.from_rpm > args.to_rpm or (n > 1 and args.from_rpm == args.to_rpm):
+            raise ValueError(f"--from-rpm: {args.from_rpm:g} is not allowed with --to-rpm {args.to_rpm:g} and "
+                             f"--points {n}; need from < to (from = to only with --points 1)")
+        speeds = np.linspace(args.from_rpm, args.to_rpm, n).tolist()
+    clearances = args.clearances_um if args.clearances_um is not None else [round(rig.bearing.clearance * 1e6, 9)]
+    for c in clearances:
+        try:
+            rig.with_values(clearance=c * 1e-6)
+        except RigConfigError as exc:
+            raise ValueError(f"--clearances-um: {c:g} is not allowed by the rig ({exc})") from None
+    supports = ["bearing", "combined"] if args.support == "both" else [args.support]
+    times = {k: v for k, v in (("settle_s", args.settle_s), ("window_s", args.window_s)) if v is not None}
+    spec = SweepSpec(rig, supports, clearances, speeds, reduced=args.reduced, **times)
+    out = Path(args.out)
+    cache = Path(args.cache) if args.cache else out / "cache"
+    bar = Progress("sweep")
+
+    def show(ev):
+        bar.label = f"sweep {ev.done}/{ev.total} points" + ("" if ev.eta_s is None else f", ETA {ev.eta_s:5.0f} s")
+        bar(ev.done / ev.total)
+
+    try:
+        res = run_sweep(spec, cache, workers=args.workers, progress=show)
+    except SweepInterrupted as exc:
+        print(f"\nrotor-twin sweep: {exc}", file=sys.stderr)
+        return 130
+    out.mkdir(parents=True, exist_ok=True)
+    if args.format == "csv":
+        files = {"table": [str(p) for p in res.write_csv(out)]}
+    else:
+        files = {"table": [str(res.write_npz(out / "sweep.npz"))]}
+    files["figures"] = [str(p) for p in write_figures(res, out)]
+    st = res.stats
+    payload = {"spec": res.spec, "points": res.rows(), "files": files, "cache": str(cache),
+               "computed": st["computed"], "from_cache": st["from_cache"], "failed": st["failed"],
+               "errors": st["errors"], "workers": st["workers"], "wall_s": st["wall_s"],
+               "points_per_min": st["points_per_min"], "rig": rig_summary(rig)}
+    for r in res.rows():
+        if r["status"] != "ok":
+            print(f"rotor-twin sweep: {r['support']} {r['clearance_um']:g} um {r['speed_rpm']:g} rpm "
+                  f"{r['status']}: {r['message'].splitlines()[0]}", file=sys.stderr)
+    rate = "" if st["points_per_min"] is None else f", {st['points_per_min']:.1f} points/min with {st['workers']} workers"
+    _emit(args, payload, f"sweep: {st['total']} points ({st['computed']} computed, {st['from_cache']} from the cache "
+                         f"{cache}, {st['failed']} diverged) in {st['wall_s']:.1f} s{rate}\n"
+                         f"wrote {', '.join(files['table'])} and {len(files['figures'])} figures in {out}")
+    return 1 if st["errors"] else 0
+
+
+def cmd_reproduce(args) -> int:
+    from . import reproduce as rep
+    from .sweep import SweepInterrupted
+
+    rig = _rig(args)
+    settings = rep.Settings.quick() if args.quick else rep.Settings()
+    bar = Progress("reproduce")
+    current = {"label": None}
+
+    def show(label, fraction):
+        if label != current["label"]:
+            if current["label"] is not None:
+                bar(1.0)
+            bar.label, bar.last, current["label"] = f"reproduce: {label}", -1.0, label
+        bar(fraction)
+
+    try:
+        claims, meta = rep.reproduce(rig, args.out, settings=settings, workers=args.workers,
+                                     cache_dir=args.cache, progress=show)
+    except SweepInterrupted as exc:
+        print(f"\nrotor-twin reproduce: {exc}", file=sys.stderr)
+        return 130
+    if bar.enabled:
+        sys.stderr.write("\n")
+    command = "rotor-twin reproduce" + (" --quick" if args.quick else "")
+    md = rep.write_markdown(claims, meta, Path(args.out) / "reproduction.md", rig=rig, command=command)
+    payload = {"report": str(md), "claims": [{"key": c.key, "verdict": c.verdict, "twin": c.twin,
+                                              "numbers": c.numbers} for c in claims],
+               "meta": meta, "rig": rig_summary(rig)}
+    text = "\n".join(f"{c.verdict:>9}  {c.title}" for c in claims) + f"\nwrote {md}"
+    print(json.dumps(payload, default=rep._json_default) if args.json else text)
+    return 0
+
+
 def _positive(kind):
     def conv(text):
         try:
@@ -333,6 +461,18 @@ def build_parser() -> argparse.ArgumentParser:
                     "under DIR; msg_docs/recorder.md")
     sp.set_defaults(func=cmd_up)
 
+    sp = sub.add_parser("report", help="figures and a JSON summary of a bag (paper Figs. 8-11): waterfall, run-up, "
+                        "waveform, spectrum, orbits, deflection shape, Poincare map, ball loads, accelerations")
+    sp.add_argument("bag", metavar="BAG", help="bag folder (of the recorder, ros2 bag record, or rig data in the "
+                    "same stream contract)")
+    sp.add_argument("--out", metavar="DIR", help="folder for the PNGs and summary.json (default: BAG_report)")
+    sp.add_argument("--topics-prefix", default="/rotor_twin/simulator", metavar="NS",
+                    help="namespace of the sensors, dofs, bearing_loads and support streams")
+    sp.add_argument("--channel", nargs="+", metavar="CH", help="displacement channels of the sensors stream "
+                    "(default: every probe; the first is the one of the waterfall and the Poincare map)")
+    sp.add_argument("--json", action="store_true", help="also print the summary as one JSON object on stdout")
+    sp.set_defaults(func=cmd_report)
+
     sp = sub.add_parser("bench", help="speed factor of the solver, full and reduced, both supports")
     common(sp, support=False)
     sp.add_argument("--seconds", type=_positive(float), default=2.0, help="simulated seconds per repeat")
@@ -343,6 +483,38 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the two ROS nodes at real-time pacing (default 60 s): speed factor, overruns, CPU, latency")
     sp.add_argument("--reduced", action="store_true", help="with --e2e: the reduced model")
     sp.set_defaults(func=cmd_bench)
+
+    sp = sub.add_parser("sweep", help="steady states over speed, supports and clearances: bifurcation "
+                        "diagrams and waterfalls (paper Figs. 12-14)")
+    sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    sp.add_argument("--support", choices=["bearing", "combined", "both"], default="bearing")
+    sp.add_argument("--from-rpm", type=_positive(float))
+    sp.add_argument("--to-rpm", type=_positive(float))
+    sp.add_argument("--points", type=_positive(int), help="speeds from --from-rpm to --to-rpm, evenly spaced (default 20)")
+    sp.add_argument("--speeds-rpm", type=_number_list(low_open=True), metavar="LIST",
+                    help="comma-separated speeds instead of --from-rpm/--to-rpm/--points")
+    sp.add_argument("--clearances-um", type=_number_list(low_open=False), metavar="LIST",
+                    help="comma-separated bearing clearances, e.g. 0,5,10,15,20,25 (default: the rig's)")
+    sp.add_argument("--workers", type=_positive(int), default=os.cpu_count() or 1,
+                    help="worker processes (default: all cores)")
+    sp.add_argument("--out", required=True, metavar="DIR", help="directory for the table and the figures")
+    sp.add_argument("--cache", metavar="DIR", help="finished points, reused on a rerun (default: OUT/cache)")
+    sp.add_argument("--format", choices=["npz", "csv"], default="npz")
+    sp.add_argument("--settle-s", type=_nonneg, help="settling time per point (s; default 1.5, as runup)")
+    sp.add_argument("--window-s", type=_positive(float), help="recorded window per point (s; default 8: "
+                    ">= 100 revolutions above 750 rpm)")
+    sp.add_argument("--reduced", action="store_true", help="Craig-Bampton reduced model")
+    sp.set_defaults(func=cmd_sweep)
+    sp = sub.add_parser("reproduce", help="docs/reproduction.md: each claim of the paper beside the twin's "
+                        "number and figure, with a verdict")
+    sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    sp.add_argument("--out", default="docs", metavar="DIR", help="where reproduction.md and reproduction/ go "
+                    "(default: docs)")
+    sp.add_argument("--workers", type=_positive(int), default=os.cpu_count() or 1,
+                    help="sweep worker processes (default: all cores)")
+    sp.add_argument("--cache", metavar="DIR", help="sweep points, reused on a rerun (default: OUT/reproduction/cache)")
+    sp.add_argument("--quick", action="store_true", help="tiny grids (every step, numbers not meaningful; tests)")
+    sp.set_defaults(func=cmd_reproduce)
     return p
 
 

@@ -14,10 +14,15 @@ from .indicators import (classify_period, harmonic_ratio, nonsynchronous_fractio
                          subharmonic_ratio, velocity_from_displacement, velocity_rms_band)
 from .orders import order_amplitudes, orbit_major_semi_axis
 
-__all__ = ["ORDERS", "WindowIndicators", "xy_pairs", "window_indicators"]
+__all__ = ["ORDERS", "KEYPHASOR_ANGLE", "KEYPHASOR_SPEED", "WindowIndicators", "xy_pairs", "select_rows",
+           "window_indicators"]
 
 #: Orders fitted on every window (0.5X sub-harmonic whirl, 1X..5X).
 ORDERS = (0.5, 1.0, 2.0, 3.0, 4.0, 5.0)
+#: Keyphasor channels of the sensors stream (msg_docs/sensors.md): the unwrapped shaft angle in
+#: rad and the shaft speed in rad/s, the last two rows that :func:`window_indicators` is given.
+KEYPHASOR_ANGLE = "keyphasor_angle"
+KEYPHASOR_SPEED = "keyphasor_speed"
 _TWO_PI = 2.0 * math.pi
 
 
@@ -53,6 +58,39 @@ def xy_pairs(channels) -> dict[int, int]:
             j = index[c[:-2] + "_y"]
             pairs[i], pairs[j] = j, i
     return pairs
+
+
+def select_rows(values: np.ndarray, names, wanted) -> np.ndarray:
+    """Rows of named channels, in the order asked, checked finite.
+
+    Parameters
+    ----------
+    values : ndarray, shape (c, n)
+        Samples of the channels `names` (a block's or a stream segment's ``positions``).
+    names : sequence of str, length c
+        Channel names of the rows of `values`.
+    wanted : sequence of str
+        Channels to return, e.g. ``channels + (KEYPHASOR_ANGLE, KEYPHASOR_SPEED)``: the
+        displacement rows, then shaft angle and speed, as :func:`window_indicators` takes them.
+
+    Returns
+    -------
+    ndarray, shape (len(wanted), n)
+
+    Raises
+    ------
+    ValueError
+        A wanted channel is not in `names`, or has non-finite readings; the message lists them.
+    """
+    index = {c: i for i, c in enumerate(names)}
+    missing = [c for c in wanted if c not in index]
+    if missing:
+        raise ValueError(f"lacks {missing}; it has {list(names)}")
+    rows = np.asarray(values)[[index[c] for c in wanted]]
+    bad = ~np.all(np.isfinite(rows), axis=1)
+    if bad.any():
+        raise ValueError(f"non-finite readings in {[c for c, b in zip(wanted, bad) if b]}")
+    return rows
 
 
 def _section_indicators(points: np.ndarray, size: float) -> tuple[str, float, float]:

@@ -39,7 +39,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..analysis.indicators import ERROR, OK, WARN, SeverityZones, level_from_thresholds, severity
 from ..analysis.spectra import RunningSpectrum
-from ..analysis.window import ORDERS, WindowIndicators, window_indicators, xy_pairs
+from ..analysis.window import (KEYPHASOR_ANGLE, KEYPHASOR_SPEED, ORDERS, WindowIndicators, select_rows,
+                               window_indicators, xy_pairs)
 from .convert import BlockError, matrix_msg, msg_to_block, status
 from .lifecycle import run_node
 
@@ -182,8 +183,8 @@ _PARAMS = (
 )
 
 _DEFAULTS = dict(
-    input_topic=DEFAULT_INPUT, keyphasor_angle_channel="keyphasor_angle",
-    keyphasor_speed_channel="keyphasor_speed", sample_rate_hz=2048.0, spectrum_length=2048,
+    input_topic=DEFAULT_INPUT, keyphasor_angle_channel=KEYPHASOR_ANGLE,
+    keyphasor_speed_channel=KEYPHASOR_SPEED, sample_rate_hz=2048.0, spectrum_length=2048,
     spectrum_overlap=0.5, window="hann", analysis_length=8192, update_rate_hz=50.0, min_speed_rpm=60.0,
     harmonic_ratio_warn=0.25, harmonic_ratio_error=0.5, displacement_pp_warn_um=150.0,
     displacement_pp_error_um=300.0, velocity_rms_zones_mm_s=[2.8, 7.1, 18.0],
@@ -390,13 +391,11 @@ class AnalysisNode(Node):
             if rate is None or abs(block.offsets[-1] - block.offsets[0] - span) > 1e-9 + 1e-6 * span:
                 got = "uneven time_from_start" if rate is None else f"{rate:.9g} Hz"
                 raise BlockError(f"sample rate {got}; parameter sample_rate_hz is {cfg.sample_rate_hz:g} Hz")
-        index = {c: i for i, c in enumerate(block.names)}
         wanted = cfg.channels + (cfg.keyphasor_angle_channel, cfg.keyphasor_speed_channel)
-        rows = block.fields["positions"][[index[c] for c in wanted]]
-        bad = ~np.all(np.isfinite(rows), axis=1)
-        if bad.any():
-            raise BlockError(f"non-finite readings in {[c for c, b in zip(wanted, bad) if b]}")
-        return rows
+        try:
+            return select_rows(block.fields["positions"], block.names, wanted)
+        except ValueError as err:
+            raise BlockError(str(err)) from None
 
     def _on_block(self, msg: JointTrajectory) -> None:
         arrival = time.monotonic()

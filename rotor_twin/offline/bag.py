@@ -6,6 +6,7 @@ What the offline report reads: a bag of the recorder (``rotor_twin.nodes.recorde
 - :func:`list_topics` and :func:`metadata`: what a bag holds;
 - :func:`read_messages`: the recorded messages of a topic, raw CDR bytes or decoded;
 - :func:`read_blocks`: the blocks of a trajectory_msgs/JointTrajectory stream as numpy arrays;
+  :func:`read_streams`: the blocks of several such streams in one pass over the file;
 - :func:`continuity`: gaps, overlaps and repeats in a sequence of blocks;
 - :func:`repair`: a bag whose recorder was killed (SIGKILL, power loss) has no metadata.yaml
   and an MCAP file without its summary section; ``repair`` salvages every complete record into
@@ -225,6 +226,46 @@ def read_blocks(bag_path, topic: str) -> Iterator[BagBlock]:
         raise BagError(f"{Path(bag_path)}: {topic} is {info.msgtype}, not a block stream ({JOINT_TRAJECTORY})")
     for t, msg in read_messages(bag_path, topic):
         yield block_from_msg(msg, t)
+
+
+def read_streams(bag_path, topics: Iterable[str], *, progress=None) -> Iterator[tuple[str, BagBlock]]:
+    """(topic, block) of several block topics in one pass over the bag, in the order recorded.
+
+    One pass reads each chunk of the file once, however many streams it interleaves (reading
+    the four streams of the twin topic by topic reads the file four times). Every topic must be
+    a trajectory_msgs/JointTrajectory topic of the bag. ``progress(fraction)``, if given, is
+    called after each message with the fraction of these topics' messages read. A message that
+    cannot be decoded or breaks the block contract raises BagError naming the bag and topic.
+    """
+    path = Path(bag_path)
+    wanted = list(dict.fromkeys(topics))
+    with _Open(path) as reader:
+        conns = [c for c in reader.connections if c.topic in wanted]
+        for topic in wanted:
+            mine = [c for c in conns if c.topic == topic]
+            if not mine:
+                names = ", ".join(sorted({c.topic for c in reader.connections}))
+                raise BagError(f"{path}: no topic {topic!r} (topics: {names})")
+            bad = [c.msgtype for c in mine if c.msgtype != JOINT_TRAJECTORY]
+            if bad:
+                raise BagError(f"{path}: {topic} is {bad[0]}, not a block stream ({JOINT_TRAJECTORY})")
+        total = max(1, sum(c.msgcount for c in conns))
+        store = typestore()
+        done = 0
+        for conn, t, data in reader.messages(connections=conns):
+            try:
+                msg = store.deserialize_cdr(data, conn.msgtype)
+            except Exception as exc:        # rosbags raises several kinds for torn CDR bytes
+                raise BagError(f"{path}: {conn.topic}: the message recorded at {t} ns cannot be decoded "
+                               f"as {conn.msgtype} ({type(exc).__name__}: {exc})") from None
+            try:
+                block = block_from_msg(msg, t)
+            except BagError as exc:
+                raise BagError(f"{path}: {conn.topic}: malformed {exc}") from None
+            done += 1
+            if progress is not None:
+                progress(done / total)
+            yield conn.topic, block
 
 
 # --- continuity ----------------------------------------------------------------------------------

@@ -1,0 +1,461 @@
+"""rotor-twin report: synthetic bags with known tones, a run-up, rig-only data, gaps, bad bags, a twin bag.
+
+The synthetic sensor stream is exact (2048 Hz, blocks of 256): probe k reads
+``a_k (cos phi + r cos 2 phi)`` in x and ``a_k (sin phi + r sin 2 phi)`` in y (a forward 1X
+orbit with a forward 2X: period-1), the accelerometers ``g_k cos 3 phi``, the keyphasor the
+angle phi and the speed dphi/dt. At 40 Hz (2400 rpm) every tone falls on a bin of the
+waterfall frames (1 Hz bins) and of the reference window (0.25 Hz), where the periodic Hann
+window reads a tone's amplitude exactly (its transform vanishes at the other bins): the 1 %
+tolerances on spectrum amplitudes are round-off plus a wide margin, while a tone half-way
+between bins would read 15 % low (scalloping), which is why the tones sit on bins. The order
+fit on the shaft angle is exact whatever the bins (1e-6).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+pytest.importorskip("matplotlib")
+
+from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
+
+from rotor_twin import cli  # noqa: E402
+from rotor_twin.offline import bag, report  # noqa: E402
+
+FS = 2048.0
+N = 256
+F_SHAFT = 40.0                                     # Hz, 2400 rpm: on a bin of every window here
+A1 = {"probe1": 40e-6, "probe2": 60e-6, "probe3": 30e-6}     # m, zero-to-peak 1X
+R2X = 0.2                                          # 2X / 1X
+G3X = {"accel1": 3.0, "accel2": 1.5}               # m/s^2 at 3X
+SENSORS = "/rotor_twin/simulator/sensors"
+JT = "trajectory_msgs/msg/JointTrajectory"
+PROBES = [f"{p}_{a}" for p in A1 for a in "xy"]
+NAMES = PROBES + ["accel1_x", "accel1_y", "accel2_x", "accel2_y", "keyphasor_angle", "keyphasor_speed"]
+
+
+# --- writing synthetic bags ---------------------------------------------------------------------
+
+def _msg(store, names, t0_ns: int, values: dict[str, np.ndarray]):
+    """A JointTrajectory block; values: field -> (n, channels)."""
+    T = store.types
+    n = next(iter(values.values())).shape[0]
+    empty = np.zeros(0)
+    points = []
+    for i in range(n):
+        off = int(round(i * 1e9 / FS))
+        points.append(T["trajectory_msgs/msg/JointTrajectoryPoint"](
+            positions=values["positions"][i] if "positions" in values else empty,
+            velocities=values["velocities"][i] if "velocities" in values else empty,
+            accelerations=values["accelerations"][i] if "accelerations" in values else empty,
+            effort=values["effort"][i] if "effort" in values else empty,
+            time_from_start=T["builtin_interfaces/msg/Duration"](sec=off // 10**9, nanosec=off % 10**9)))
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t0_ns // 10**9, nanosec=t0_ns % 10**9),
+                                      frame_id="rig")
+    return T[JT](header=header, joint_names=list(names), points=points)
+
+
+def write_bag(path, streams: dict, extra: dict | None = None):
+    """A bag (MCAP, version 9) of block streams {topic: [(t0_ns, names, {field: (n, c)}), ...]}
+    and other messages {topic: (msgtype, [message, ...])}."""
+    store = bag.typestore()
+    records = []
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        for topic, blocks in streams.items():
+            conn = w.add_connection(topic, JT, typestore=store)
+            for t0_ns, names, values in blocks:
+                records.append((t0_ns, conn, store.serialize_cdr(_msg(store, names, t0_ns, values), JT)))
+        for topic, (msgtype, msgs) in (extra or {}).items():
+            conn = w.add_connection(topic, msgtype, typestore=store)
+            for k, m in enumerate(msgs):
+                records.append((k * 10**9, conn, store.serialize_cdr(m, msgtype)))
+        for t, conn, data in sorted(records, key=lambda r: r[0]):
+            w.write(conn, t + 1000, data)          # "received" 1 us after the stamp
+    return path
+
+
+def blocks_of(columns: dict[str, np.ndarray], names, field="positions", *, skip=(), repeat=()):
+    """Cut full-rate columns into blocks of N samples: (t0_ns, names, {field: (N, c)}); blocks
+    in `skip` are left out (gaps), blocks in `repeat` are written twice."""
+    data = np.column_stack([columns[c] for c in names])
+    out = []
+    for k in range(data.shape[0] // N):
+        if k in skip:
+            continue
+        block = (int(round(k * N * 1e9 / FS)), names, {field: data[k * N:(k + 1) * N]})
+        out.append(block)
+        if k in repeat:
+            out.append(block)
+    return out
+
+
+def tone_columns(phi: np.ndarray, w: np.ndarray, amp_scale=1.0) -> dict[str, np.ndarray]:
+    """Sensor channels of shaft angle phi (rad) and speed w (rad/s); amp_scale multiplies the probes."""
+    cols = {"keyphasor_angle": phi, "keyphasor_speed": w}
+    for p, a in A1.items():
+        cols[f"{p}_x"] = amp_scale * a * (np.cos(phi) + R2X * np.cos(2 * phi))
+        cols[f"{p}_y"] = amp_scale * a * (np.sin(phi) + R2X * np.sin(2 * phi))
+    for p, g in G3X.items():
+        cols[f"{p}_x"] = g * np.cos(3 * phi)
+        cols[f"{p}_y"] = 0.5 * g * np.sin(3 * phi)
+    return cols
+
+
+def steady(seconds: float):
+    t = np.arange(int(seconds * FS)) / FS
+    return 2 * np.pi * F_SHAFT * t, np.full(t.size, 2 * np.pi * F_SHAFT)
+
+
+@pytest.fixture(scope="module")
+def steady_bag(tmp_path_factory):
+    phi, w = steady(8.0)
+    return write_bag(tmp_path_factory.mktemp("steady") / "bag", {SENSORS: blocks_of(tone_columns(phi, w), NAMES)})
+
+
+@pytest.fixture(scope="module")
+def steady_report(steady_bag, rig):
+    return report.analyse(report.load_bag(steady_bag), rig=rig)
+
+
+def _close(a, b, rel):
+    return abs(a - b) <= rel * abs(b)
+
+
+# --- known tones --------------------------------------------------------------------------------
+
+def test_steady_tones_put_the_waterfall_and_spectrum_peaks_at_the_tones(steady_report):
+    rep = steady_report
+    s = report.summary(rep)
+    assert s["regime"] == "steady" and s["speed"]["mean_rpm"] == pytest.approx(2400.0)
+    assert rep.main_channel == "probe2_y"                 # the mid-span probe (at the disk), y
+    wf = s["waterfall"]
+    assert wf["axis"] == "time" and wf["resolution_hz"] == 1.0
+    assert wf["max_frequency_hz"] <= 5.5 * F_SHAFT + 1
+    for c in PROBES:
+        pk = wf["peaks"][c]
+        assert abs(pk["frequency_hz"] - F_SHAFT) <= wf["resolution_hz"], c
+        assert _close(pk["amplitude_m"], A1[c[:-2]], 0.01), c
+    # every frame's largest line is 1X, reading the tone on its bin
+    arr = rep.items["waterfall"].arrays
+    main = arr["spectra"][:, arr["channel_index"]]
+    assert np.all(np.abs(arr["freqs"][np.argmax(main, axis=1)] - F_SHAFT) <= 1.0)
+    assert wf["frames"] == (8 * 2048 - 2048) // 1024 + 1
+
+    sp = s["spectrum"]
+    assert sp["resolution_hz"] == 0.25 and sp["duration_s"] == 4.0
+    for c in PROBES:
+        a, ch = A1[c[:-2]], sp["channels"][c]
+        peaks = {p["order"]: p for p in ch["peaks"]}
+        assert abs(peaks[1]["frequency_hz"] - F_SHAFT) <= sp["resolution_hz"]
+        assert abs(peaks[2]["frequency_hz"] - 2 * F_SHAFT) <= sp["resolution_hz"]
+        assert _close(peaks[1]["amplitude_m"], a, 0.01) and _close(peaks[2]["amplitude_m"], R2X * a, 0.01)
+        assert peaks[3]["amplitude_m"] < 1e-3 * a            # nothing at 3X..5X in the probes
+        assert _close(ch["orders"]["1X"]["amplitude_m"], a, 1e-6)
+        assert _close(ch["orders"]["2X"]["amplitude_m"], R2X * a, 1e-6)
+        assert ch["harmonic_ratio"] == pytest.approx(R2X, rel=1e-6)
+        assert ch["period_class"] == "period-1"
+    # the Poincare section of a periodic orbit is one point: period-1
+    sec = s["poincare"]["sections"]["probe2"]
+    assert sec["channels"] == ["probe2_x", "probe2_y"] and sec["period_class"] == "period-1"
+    assert sec["points"] == 159                        # 160 revolutions in the 4 s window, crossings after the first sample
+    pts = rep.items["poincare"].arrays["points"]["probe2"]
+    # equal up to the linear interpolation of the crossing (docs: ~2e-3 of the orbit at 40 Hz)
+    assert np.max(np.abs(pts - pts[0])) <= 5e-3 * A1["probe2"]
+    # accelerometers: 3X tone, RMS g / sqrt 2
+    acc = s["support_accelerations"]["accelerometers"]["channels"]["accel1_x"]
+    assert acc["dominant"]["frequency_hz"] == pytest.approx(3 * F_SHAFT)
+    assert _close(acc["dominant"]["amplitude_m_s2"], G3X["accel1"], 0.01)
+    assert acc["rms_m_s2"] == pytest.approx(G3X["accel1"] / math.sqrt(2), rel=1e-6)
+    # waveform: a few revolutions; statistics of x = a (cos + r cos 2): peak-to-peak from its extremes
+    wv = s["waveform"]
+    assert wv["revolutions"] == 5 and wv["t_end_s"] - wv["t_start_s"] == pytest.approx(5 / F_SHAFT, abs=2 / FS)
+    ph = np.linspace(0, 2 * np.pi, 100001)
+    pp = np.ptp(np.cos(ph) + R2X * np.cos(2 * ph)) * A1["probe1"]
+    assert wv["channels"]["probe1_x"]["pp_m"] == pytest.approx(pp, rel=1e-3)
+    # probes: orbits and the deflection shape at the rig's probe positions
+    ods = s["ods"]["probes"]
+    assert ods["z_m"] == [0.214, 0.502, 0.79]
+    np.testing.assert_allclose(ods["major_1x_m"], list(A1.values()), rtol=1e-6)   # circular 1X orbits
+
+
+def test_summary_is_strict_json_with_units_in_the_keys(steady_report):
+    s = report.summary(steady_report)
+    text = json.dumps(s, allow_nan=False)          # nan and inf are null
+    assert json.loads(text)["streams"]["sensors"]["rate_hz"] == 2048.0
+    assert list(s)[:2] == ["bag", "topics_prefix"]
+    assert all(s[k]["status"] in ("ok", "absent") for k in report.ITEMS)
+
+
+# --- run-up -------------------------------------------------------------------------------------
+
+RUNUP_FROM, RUNUP_TO, RUNUP_S = 1200.0, 3600.0, 12.0      # rpm, rpm, s: 200 rpm/s
+PEAK_RPM, WIDTH_RPM, A_PEAK = 2400.0, 300.0, 80e-6
+
+
+def test_runup_gives_amplitude_against_speed_with_the_peak_at_the_right_speed(tmp_path, rig):
+    t = np.arange(int(RUNUP_S * FS)) / FS
+    rate = (RUNUP_TO - RUNUP_FROM) / RUNUP_S / 60.0                 # Hz/s
+    f = RUNUP_FROM / 60.0 + rate * t
+    phi = 2 * np.pi * (RUNUP_FROM / 60.0 * t + rate * t ** 2 / 2)
+    # a resonance-like bump, symmetric in speed: the 1X amplitude follows the speed
+    u = (60.0 * f - PEAK_RPM) / WIDTH_RPM
+    amp = A_PEAK / np.sqrt(1 + u ** 2)
+    cols = tone_columns(phi, 2 * np.pi * f)
+    for p, a in A1.items():
+        cols[f"{p}_x"] = amp * a / A1["probe2"] * np.cos(phi)
+        cols[f"{p}_y"] = amp * a / A1["probe2"] * np.sin(phi)
+    path = write_bag(tmp_path / "runup", {SENSORS: blocks_of(cols, NAMES)})
+    rep = report.analyse(report.load_bag(path), rig=rig)
+    s = report.summary(rep)
+    assert s["regime"] == "run-up" and s["speed"]["spread"] > 0.5
+    run = s["amplitude_vs_speed"]
+    assert run["status"] == "ok" and run["windows"] == (12 * 2048 - 2048) // 1024 + 1
+    assert run["nodes"]["status"] == "absent"               # no dofs stream in this bag
+    c = run["probes"]["probe2_y"]
+    # windows 0.5 s apart are 100 rpm apart; the parabola through the three around the largest
+    # puts the vertex within 10 rpm of a symmetric bump 300 rpm wide (checked here at 0.4 rpm)
+    assert abs(c["peak_speed_rpm"] - PEAK_RPM) <= 10.0
+    # each window reads the mean amplitude over its 1 s = 200 rpm: at the peak the mean of
+    # 1/sqrt(1 + u^2) over u within +-1/3 is asinh(1/3) * 3 = 0.982
+    half = 100.0 / WIDTH_RPM
+    assert _close(c["peak_amplitude_1x_m"], A_PEAK * math.asinh(half) / half, 0.01)
+    # waterfall against speed: each frame's line at that frame's running speed (1 bin: the chirp
+    # sweeps 3.3 Hz over a frame symmetrically about its centre)
+    wf = s["waterfall"]
+    assert wf["axis"] == "speed"
+    arr = rep.items["waterfall"].arrays
+    main = arr["spectra"][:, arr["channel_index"]]
+    line = arr["freqs"][np.argmax(main, axis=1)]
+    np.testing.assert_allclose(line, arr["speed_rpm"] / 60.0, atol=wf["resolution_hz"])
+    assert abs(wf["peak"]["speed_rpm"] - PEAK_RPM) <= 100.0
+    assert abs(wf["peak"]["frequency_hz"] - PEAK_RPM / 60) <= 2 * wf["resolution_hz"]
+    # the reference window is the frame at the resonance
+    assert abs(s["reference_window"]["speed_rpm"] - PEAK_RPM) <= 100.0
+
+
+# --- rig data: the sensors stream only ----------------------------------------------------------
+
+def test_a_rig_bag_with_only_sensors_works_and_marks_the_twin_items_absent(tmp_path, rig, capsys):
+    store = bag.typestore()
+    T = store.types
+    diag = T["diagnostic_msgs/msg/DiagnosticArray"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
+        status=[T["diagnostic_msgs/msg/DiagnosticStatus"](level=0, name="rig daq", message="ok",
+                                                          hardware_id="lms", values=[])])
+    phi, w = steady(6.0)
+    path = write_bag(tmp_path / "rig", {"/rig/sensors": blocks_of(tone_columns(phi, w), NAMES)},
+                     extra={"/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", [diag, diag])})
+    out = tmp_path / "out"
+    code = cli.main(["report", str(path), "--out", str(out), "--topics-prefix", "/rig", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    s = json.loads(captured.out)
+    assert s == json.loads((out / "summary.json").read_text())
+    for name in ("dofs", "bearing_loads", "support"):
+        assert s["streams"][name] == {"status": "absent", "reason": f"no topic /rig/{name} in the bag"}
+    assert s["other_topics"] == {"/diagnostics": {"type": "diagnostic_msgs/msg/DiagnosticArray", "messages": 2}}
+    assert s["bearing_loads"]["status"] == "absent"
+    assert s["orbits"]["nodes"]["status"] == "absent" and s["orbits"]["probes"]["status"] == "ok"
+    assert s["ods"]["nodes"]["status"] == "absent" and s["ods"]["probes"]["status"] == "ok"
+    assert s["poincare"]["sections"]["disk"]["status"] == "absent"
+    assert s["poincare"]["sections"]["probe2"]["period_class"] == "period-1"
+    acc = s["support_accelerations"]
+    assert acc["status"] == "ok" and acc["support_stream"]["status"] == "absent"
+    assert acc["accelerometers"]["status"] == "ok"
+    assert s["amplitude_vs_speed"]["status"] == "absent"          # steady: not a run-up
+    present = {k for k in report.ITEMS if s[k]["status"] == "ok"}
+    assert present == {"speed", "waterfall", "waveform", "spectrum", "orbits", "ods", "poincare",
+                       "support_accelerations"}
+    assert set(s["figures"]) == present
+    assert sorted(p.name for p in out.glob("*.png")) == sorted(f"{k}.png" for k in present)
+    # the twin's default namespace is not in this bag: a clear error, exit 2
+    code = cli.main(["report", str(path), "--out", str(tmp_path / "none")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert f"{path}: no block stream under /rotor_twin/simulator" in err and "--topics-prefix" in err
+    assert "/rig/sensors" in err
+
+
+# --- gaps and repeats ---------------------------------------------------------------------------
+
+def test_a_gap_splits_the_stream_and_nothing_mixes_across_it(tmp_path, rig):
+    phi, w = steady(10.0)
+    before, after = tone_columns(phi, w), tone_columns(phi, w, amp_scale=2.0)
+    cut = 40 * N                                  # blocks 40..43 missing (0.5 s); after it, amplitudes x2
+    cols = {c: np.concatenate([before[c][:cut], after[c][cut:]]) for c in NAMES}
+    path = write_bag(tmp_path / "gap", {SENSORS: blocks_of(cols, NAMES, skip={40, 41, 42, 43}, repeat={10})})
+    rep = report.analyse(report.load_bag(path), rig=rig)
+    s = report.summary(rep)
+    st = s["streams"]["sensors"]
+    assert s["gaps"] == 1 and st["gaps"] == 1 and st["segments"] == 2
+    assert st["missing_s"] == pytest.approx(4 * N / FS)
+    assert st["repeats_dropped"] == 1 and st["overlaps"] == 0      # the block written twice is dropped
+    segs = rep.data.streams["sensors"].segments
+    assert [seg.n for seg in segs] == [40 * N, (80 - 44) * N]
+    assert segs[1].t0 == pytest.approx(44 * N / FS)
+    # each waterfall frame reads either amplitude, never a mixture: no frame spans the gap
+    arr = rep.items["waterfall"].arrays
+    main = arr["spectra"][:, arr["channel_index"]].max(axis=1)
+    a = A1["probe2"]
+    assert np.all(np.isclose(main, a, rtol=0.01) | np.isclose(main, 2 * a, rtol=0.01)), main / a
+    assert np.sum(np.isclose(main, a, rtol=0.01)) == (40 * N - 2048) // 1024 + 1
+    assert np.sum(np.isclose(main, 2 * a, rtol=0.01)) == (36 * N - 2048) // 1024 + 1
+    # the reference window lies in the longest segment (the first, before the gap)
+    ref = s["reference_window"]
+    assert ref["t_start_s"] == pytest.approx(40 * N / FS - 4.0) and ref["t_end_s"] == pytest.approx(40 * N / FS)
+    assert s["spectrum"]["channels"]["probe2_y"]["orders"]["1X"]["amplitude_m"] == pytest.approx(a, rel=1e-6)
+
+
+# --- errors -------------------------------------------------------------------------------------
+
+def test_errors_name_the_bag_and_the_problem_and_exit_2(tmp_path, capsys):
+    not_a_bag = tmp_path / "notes.txt"
+    not_a_bag.write_text("hello")
+    assert cli.main(["report", str(not_a_bag)]) == 2
+    assert f"rotor-twin report: {not_a_bag}: not a bag folder" in capsys.readouterr().err
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert cli.main(["report", str(empty)]) == 2
+    assert f"{empty}: no metadata.yaml" in capsys.readouterr().err
+
+    store = bag.typestore()
+    T = store.types
+    clock = [T["rosgraph_msgs/msg/Clock"](clock=T["builtin_interfaces/msg/Time"](sec=k, nanosec=0)) for k in range(3)]
+    no_blocks = write_bag(tmp_path / "clock_only", {}, extra={"/clock": ("rosgraph_msgs/msg/Clock", clock)})
+    assert cli.main(["report", str(no_blocks)]) == 2
+    err = capsys.readouterr().err
+    assert "no block stream under /rotor_twin/simulator" in err and "/clock (rosgraph_msgs/msg/Clock, 3)" in err
+
+    wrong_type = write_bag(tmp_path / "wrong_type", {}, extra={SENSORS: ("rosgraph_msgs/msg/Clock", clock)})
+    assert cli.main(["report", str(wrong_type)]) == 2
+    assert f"{SENSORS} is rosgraph_msgs/msg/Clock, not a block stream" in capsys.readouterr().err
+
+    phi, w = steady(2.0)
+    blocks = blocks_of(tone_columns(phi, w), NAMES)
+    t0, names, values = blocks[5]
+    bad = values["positions"].copy()
+    msg = _msg(store, names, t0, {"positions": bad})
+    msg.points[3].positions = bad[3, :5]                  # 5 values for 12 channels
+    path = tmp_path / "malformed"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as wr:
+        conn = wr.add_connection(SENSORS, JT, typestore=store)
+        for k, (t, n, v) in enumerate(blocks):
+            m = msg if k == 5 else _msg(store, n, t, v)
+            wr.write(conn, t + 1000, store.serialize_cdr(m, JT))
+    assert cli.main(["report", str(path), "--out", str(tmp_path / "m_out")]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: {SENSORS}: malformed block at {t0} ns" in err
+    assert "point 3: positions has 5 values for 12 channels" in err
+    assert not (tmp_path / "m_out").exists()
+
+    torn = tmp_path / "torn"
+    with Writer(torn, version=9, storage_plugin=StoragePlugin.MCAP) as wr:
+        conn = wr.add_connection(SENSORS, JT, typestore=store)
+        t, n, v = blocks[0]
+        wr.write(conn, 1000, store.serialize_cdr(_msg(store, n, t, v), JT))
+        wr.write(conn, 2000, b"\x00\x01\x00\x00\xff\xff\xff\x7f")      # CDR header, then a huge length
+    assert cli.main(["report", str(torn)]) == 2
+    err = capsys.readouterr().err
+    assert f"{torn}: {SENSORS}: the message recorded at 2000 ns cannot be decoded as {JT}" in err
+
+    ok = write_bag(tmp_path / "ok", {SENSORS: blocks})
+    assert cli.main(["report", str(ok), "--channel", "probe9_x"]) == 2
+    assert "--channel probe9_x: not a displacement channel of the sensors stream" in capsys.readouterr().err
+
+
+# --- a bag of the twin --------------------------------------------------------------------------
+
+def test_a_recorded_twin_run_up_gives_every_item_and_its_figure(ros_env, tmp_path, rig):
+    """Simulator and recorder as processes (as test_recorder.py); a 200 rpm/s ramp set through the
+    simulator's parameters after 1.5 s, then about 5 s of it recorded."""
+    pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory
+
+    from ros_fixtures import Inbox, RosGraph, wait_future, wait_until
+
+    env = dict(os.environ)
+    logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("simulator", "recorder")}
+    sim = subprocess.Popen([sys.executable, "-m", "rotor_twin.nodes.simulator", "--ros-args", "-p", "reduced:=true",
+                            "-p", "speed_factor:=2.0", "-p", "speed_rpm:=1800.0"], env=env,
+                           stdout=logs["simulator"], stderr=subprocess.STDOUT)
+    rec = subprocess.Popen([sys.executable, "-m", "rotor_twin.nodes.recorder", "--ros-args", "-p",
+                            f"output_dir:={tmp_path}", "-p", "bag_name:=twin"], env=env,
+                           stdout=logs["recorder"], stderr=subprocess.STDOUT)
+    try:
+        with RosGraph() as ros:
+            node = ros.node("report_test")
+            blocks = Inbox()
+            node.create_subscription(JointTrajectory, SENSORS, blocks, QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+            params = AsyncParameterClient(node, "/rotor_twin/simulator")
+            ros.start()
+
+            def sim_time():             # header.stamp of the latest block, after the 4-byte CDR header
+                if not len(blocks):
+                    return -1.0
+                sec, nsec = struct.unpack_from("<iI", blocks.messages[-1], 4)
+                return sec + nsec * 1e-9
+            wait_until(lambda: sim_time() >= 1.5, timeout=90, what="1.5 s of the simulator's sensor stream")
+            assert params.wait_for_services(timeout_sec=10.0)
+            res = wait_future(params.set_parameters([Parameter("speed_ramp_rpm_s", value=200.0),
+                                                     Parameter("speed_rpm", value=2800.0)]))
+            assert all(r.successful for r in res.results)
+            t_set = sim_time()
+            wait_until(lambda: sim_time() >= t_set + 5.0, timeout=60, what="5 s of ramp")
+    finally:
+        for p in (rec, sim):                    # the recorder first: the bag gets every block published
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        for f in logs.values():
+            f.close()
+    assert rec.returncode == 0, (tmp_path / "recorder.log").read_text()
+    out = tmp_path / "twin_report"
+    t0 = time.perf_counter()
+    code = cli.main(["report", str(tmp_path / "twin"), "--json"])
+    wall = time.perf_counter() - t0
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["out_dir"] == str(out) and wall > 0
+    assert s["regime"] == "run-up" and s["gaps"] == 0
+    assert s["speed"]["min_rpm"] == pytest.approx(1800.0, abs=1.0) and s["speed"]["max_rpm"] > 2500.0
+    for name in report.STREAMS:
+        assert s["streams"][name]["status"] == "ok" and s["streams"][name]["segments"] == 1, name
+    for name in report.ITEMS:
+        assert s[name]["status"] == "ok", (name, s[name].get("reason"))
+        assert (out / f"{name}.png").stat().st_size > 10_000, name
+    assert s["orbits"]["nodes"]["status"] == "ok" and len(s["orbits"]["nodes"]["nodes"]) == rig.n_nodes
+    assert s["ods"]["nodes"]["z_m"] == pytest.approx(rig.node_z.tolist())
+    assert s["poincare"]["sections"]["disk"]["channels"] == ["n8_x", "n8_y"]
+    assert set(s["bearing_loads"]["balls"]) == {f"bearing{b}_ball{j}" for b in (1, 2) for j in range(1, 8)}
+    assert all(v["max_n"] > 0 for v in s["bearing_loads"]["balls"].values())
+    assert s["support_accelerations"]["support_stream"]["status"] == "ok"
+    # the probe at the disk reads the disk node (probe2 at z = 502 mm = node 8): the same 1X
+    probe2 = s["orbits"]["probes"]["channels"]["probe2"]
+    disk = s["orbits"]["nodes"]["nodes"]["n8"]
+    assert probe2["amplitude_1x_y_m"] == pytest.approx(disk["amplitude_1x_y_m"], rel=1e-9)
+    assert s["ods"]["probes"]["major_1x_m"][1] == pytest.approx(disk["ellipse_1x_major_m"], rel=1e-9)
+
+
+def test_the_report_imports_no_ros():
+    code = ("import sys; import rotor_twin.offline.report; "
+            "bad = [m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.split('.')[0].endswith('_msgs')]; "
+            "assert not bad, bad; assert 'matplotlib.pyplot' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
