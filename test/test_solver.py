@@ -269,6 +269,28 @@ def test_modal_and_dense_propagators_agree(rig, support, reduced):
     np.testing.assert_allclose(sa.ball_loads, sb.ball_loads, rtol=0, atol=1e-6 * sb.ball_loads.max())
 
 
+@pytest.mark.parametrize("balls", [4, 9])
+def test_modal_kernel_with_other_ball_counts_matches_dense(balls):
+    """The modal kernel pads the balls to whole vectors of 8 (9 balls: two of them) and skips a
+    bearing whose journal is inside the clearance: same loads, counts and largest deformation."""
+    small = load_rig(default_rig_path(), overrides={
+        "shaft": {"elements": [{"count": 4, "length_mm": 100, "outer_diameter_mm": 28}]},
+        "disk": {"node": 3}, "bearings": {"nodes": [1, 5], "balls": balls, "clearance_um": 20},
+        "probes": [{"name": "p", "z_mm": 200}]})
+    a = Simulation(small, "combined", speed_rpm=3000.0, propagator="modal")
+    b = Simulation(small, "combined", speed_rpm=3000.0, propagator="dense")
+    for sim in (a, b):                 # dropped from the bearing centre: it bounces in the clearance
+        sim.set_state(np.zeros(sim.n_phys), np.zeros(sim.n_phys))
+    sa, sb = a.advance(400), b.advance(400)
+    scale = np.ptp(sb.q, axis=0).max()
+    np.testing.assert_allclose(sa.q, sb.q, rtol=0, atol=1e-7 * scale)
+    np.testing.assert_allclose(sa.ball_loads, sb.ball_loads, rtol=0, atol=1e-6 * sb.ball_loads.max())
+    np.testing.assert_array_equal(sa.loaded_balls, sb.loaded_balls)
+    assert sb.loaded_balls.min() == 0 < sb.loaded_balls.max()     # free flight and contact
+    assert a.stats[2] == pytest.approx(b.stats[2], rel=1e-6)      # largest ball deformation (m)
+    assert a.stats[3] == b.stats[3]
+
+
 def test_after_divergence_reset_continues_the_stream(rig):
     bad = load_rig(default_rig_path(), overrides={"bearings": {"max_penetration_um": 0.5}})
     sim = Simulation(bad.with_values(gravity=0.0, unbalance=0.0), "bearing", speed_rpm=1000.0, reduced=True)

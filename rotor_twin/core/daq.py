@@ -46,10 +46,17 @@ class Decimator:
         self.h = antialias_fir(stage2)
         self.D = (self.h.shape[0] - 1) // 2
         self.next_index = 0
-        self._buf = np.zeros((0, n_channels))
-        self._buf_start = 0       # stage-1 index of _buf[0]
+        # stage-1 samples kept (the history the filter still needs, then the new ones) are the
+        # first _n rows of _store; new rows are written in place after them (see free_rows)
+        self._store = np.zeros((0, n_channels))
+        self._n = 0
+        self._buf_start = 0       # stage-1 index of _store[0]
         self._ready: list[np.ndarray] = []
         self._ready_count = 0
+
+    @property
+    def _buf(self) -> np.ndarray:
+        return self._store[:self._n]
 
     def prime(self, y0: np.ndarray, first_index: int = 0) -> None:
         """Start at output index ``first_index`` with history equal to ``y0`` (a steady past).
@@ -58,13 +65,15 @@ class Decimator:
         """
         self.next_index = first_index
         m0 = self.stage2 * first_index
-        self._buf = np.repeat(y0[None, :], self.D, axis=0)
+        self._store = np.repeat(y0[None, :], self.D, axis=0)
+        self._n = self.D
         self._buf_start = m0 - self.D
         self._ready, self._ready_count = [], 0
 
     def transform(self, fn, n_channels: int) -> None:
         """Apply the linear map ``fn`` (rows -> rows) to the history and the formed samples."""
-        self._buf = np.ascontiguousarray(fn(self._buf))
+        self._store = np.ascontiguousarray(fn(self._buf))
+        self._n = self._store.shape[0]
         self._ready = [fn(r) for r in self._ready]
         self.n_channels = n_channels
 
@@ -72,10 +81,21 @@ class Decimator:
         """Stage-1 index that must be complete before output ``index`` can be formed."""
         return self.stage2 * index + self.D
 
-    def push(self, rows: np.ndarray) -> None:
-        """Append stage-1 samples (m, n_channels) and form every output sample now complete."""
-        self._buf = np.ascontiguousarray(np.concatenate([self._buf, rows]) if self._buf.size else rows)
-        end = self._buf_start + self._buf.shape[0]          # one past the last stage-1 index
+    def free_rows(self, n: int) -> np.ndarray:
+        """Room for ``n`` new stage-1 samples, (n, n_channels) C-contiguous, to fill and :meth:`commit`.
+
+        The solver's kernels write their samples here directly (no copy between kernel and filter).
+        """
+        if self._store.shape[0] < self._n + n:
+            new = np.empty((2 * (self._n + n), self.n_channels))    # room for the next ones too
+            new[:self._n] = self._store[:self._n]
+            self._store = new
+        return self._store[self._n:self._n + n]
+
+    def commit(self, n: int) -> None:
+        """Take the first ``n`` rows written into :meth:`free_rows` and form every output now complete."""
+        self._n += n
+        end = self._buf_start + self._n          # one past the last stage-1 index
         k_last = (end - 1 - self.D) // self.stage2
         k0 = self.next_index
         if k_last < k0:
@@ -83,13 +103,21 @@ class Decimator:
         nk = k_last - k0 + 1
         y = np.empty((nk, self.n_channels))
         base = self.stage2 * k0 - self.D - self._buf_start
-        fir_decimate(self._buf, self.h, base, self.stage2, nk, y)
+        fir_decimate(self._store, self.h, base, self.stage2, nk, y)
         self._ready.append(y)
         self._ready_count += nk
         self.next_index = k_last + 1
+        # keep the history the next outputs need, moved to the front of the store
         keep_from = self.stage2 * self.next_index - self.D - self._buf_start
-        self._buf = self._buf[keep_from:]
+        kept = self._n - keep_from
+        self._store[:kept] = self._store[keep_from:self._n]
+        self._n = kept
         self._buf_start += keep_from
+
+    def push(self, rows: np.ndarray) -> None:
+        """Append stage-1 samples (m, n_channels) and form every output sample now complete."""
+        self.free_rows(rows.shape[0])[:] = rows
+        self.commit(rows.shape[0])
 
     def pop(self, n: int) -> tuple[int, np.ndarray]:
         """Take the oldest ``n`` formed samples: (index of the first, array (n, n_channels))."""

@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -179,6 +179,16 @@ class _ModalFactor:
     to_u: np.ndarray       # (7, 3n): [q, v, a] -> u, from the equation of motion
     U: np.ndarray          # (n, 7): u -> all forces (with the split spring)
     kPtP: np.ndarray       # (n, n) k0 P'P
+    stride: int = field(init=False)       # row stride of the kernel's tables (>= m)
+    P: np.ndarray = field(init=False, repr=False)   # (P_ROWS * stride,) the kernel's table
+
+    def __post_init__(self):
+        m = self.lam_r.shape[0]
+        self.stride = kernels.modal_stride(m)
+        P = np.zeros((kernels.P_ROWS, self.stride))    # columns beyond m: zero modes
+        P[:, :m] = [self.lam_r, self.lam_i, 2.0 * self.B_r[0], 2.0 * self.B_i[0],   # weight: u0 = 1 at both ends
+                    *self.B_r[1:3], *self.B_i[1:3], *self.B_r[3:], *self.B_i[3:], *self.C_r, *self.C_i]
+        self.P = P.reshape(-1)
 
     @property
     def m(self) -> int:
@@ -358,7 +368,8 @@ class Simulation:
         self._space = None
         self._acc = np.zeros(0)
         self._acc_count = np.zeros(1, np.int64)
-        self._points: deque = deque()
+        # point samples [output index, shaft angle, speed, loaded balls 1, 2] in blocks (k, 5)
+        self._points: list[np.ndarray] = []
         self._start_outputs()
 
     # --- configuration ------------------------------------------------------------------------
@@ -496,8 +507,7 @@ class Simulation:
         self._acc = y * (half + 1)
         self._acc_count[0] = half + 1
         self.decimator.prime(y, first_index=self.step // self.steps_per_sample)
-        self._points.clear()
-        self._points.append((self.step // self.steps_per_sample, self.phi, self.speed, *self._loaded_now()))
+        self._points = [np.array([[self.step // self.steps_per_sample, self.phi, self.speed, *self._loaded_now()]])]
 
     def _loaded_now(self) -> tuple[float, float]:
         nb = self.rig.bearing.balls
@@ -661,22 +671,24 @@ class Simulation:
         points = np.empty((n_steps // self.steps_per_sample + 2, 4))
         if isinstance(fac, _ModalFactor):
             self._enter_space(fac)
-            n_out, n_pts, code, err_step, where, out = self._run_modal(n_steps, fac, time_par, bear, w_ref, points)
+            n_out, n_pts, code, err_step, where = self._run_modal(n_steps, fac, time_par, bear, w_ref, points)
         else:
             self._enter_space(None)
-            out = np.empty((n_steps // STAGE1 + 2, nch))
+            out = self.decimator.free_rows(n_steps // STAGE1 + 2)
             e = fac.Sinv @ self._fvec
             n_out, n_pts, code, err_step, where = kernels.newmark_segment(
                 n_steps, self.z, e, fac.A, fac.s_g, fac.s_ux, fac.s_uy, fac.Bg, fac.gcols, fac.W, fac.H, s.ishaft,
                 s.isc, self.dt, time_par, bear, self._cos_a, self._sin_a, self._r_hist, self.newton, self._acc,
                 self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads)
             self._fvec = fac.S @ e
-            out = out[:n_out].copy()
-        if n_out:   # pushed at once, in the coordinates this kernel wrote (before any error is raised)
-            self.decimator.push(out)
+        if n_out:   # taken at once, in the coordinates this kernel wrote (before any error is raised)
+            self.decimator.commit(n_out)
         first_pt = (self.step // self.steps_per_sample) + 1
-        for i in range(n_pts):
-            self._points.append((first_pt + i, *points[i]))
+        if n_pts:
+            block = np.empty((n_pts, 5))
+            block[:, 0] = first_pt + np.arange(n_pts)
+            block[:, 1:] = points[:n_pts]
+            self._points.append(block)
         if code != kernels.OK:
             done = err_step - 1 - self.step
             self.step = err_step - 1
@@ -701,24 +713,27 @@ class Simulation:
         s = self.system
         n = s.n
         xi = fac.from_x @ self.z[:2 * n]
-        xr, xim = np.ascontiguousarray(xi.real), np.ascontiguousarray(xi.imag)
         u_prev = fac.to_u @ self.z
         acc_c = self._acc
         acc_xi = fac.from_x @ acc_c[:2 * n]
-        acc = np.concatenate([acc_xi.real, acc_xi.imag, fac.to_u @ acc_c[:3 * n], acc_c[3 * n:]])
-        out = np.empty((n_steps // STAGE1 + 2, acc.shape[0]))
-        res = kernels.modal_segment(
-            n_steps, xr, xim, fac.lam_r, fac.lam_i, fac.B_r, fac.B_i, fac.C_r, fac.C_i, fac.H, u_prev,
-            SPLIT_STIFFNESS, self.dt, time_par, bear, self._cos_a, self._sin_a, self._r_hist, self.newton, acc,
-            self._acc_count, STAGE1, out, self.steps_per_sample, self.step, points, self.stats, self._loads,
-            self._jinv, self._jinv_age)
-        n_out = res[0]
-
+        m, ms = fac.m, fac.stride
+        X = np.zeros((kernels.X_ROWS, ms))
+        X[kernels.X_X, :m], X[kernels.X_X + 1, :m] = xi.real, xi.imag
+        X[kernels.X_ACC, :m], X[kernels.X_ACC + 1, :m] = acc_xi.real, acc_xi.imag
+        acc_u = np.concatenate([fac.to_u @ acc_c[:3 * n], acc_c[3 * n:]])
+        out = self.decimator.free_rows(n_steps // STAGE1 + 2)     # the kernel writes the rows there
+        kernel = kernels.modal_kernel(ms, self._cos_a.shape[0])
+        res = kernel(
+            n_steps, m, X.reshape(-1), fac.P, fac.H, u_prev, SPLIT_STIFFNESS, self.dt, time_par, bear, self._cos_a,
+            self._sin_a, self._r_hist, self.newton, acc_u, self._acc_count, STAGE1, out, self.steps_per_sample,
+            self.step, points, self.stats, self._loads, self._jinv, self._jinv_age)
+        xr, xim = X[kernels.X_X, :m], X[kernels.X_X + 1, :m]
+        acc = np.concatenate([X[kernels.X_ACC, :m], X[kernels.X_ACC + 1, :m], acc_u])
         state = _modal_to_canonical(fac, np.concatenate([xr, xim, u_prev])[None, :])[0]
         self.z = np.ascontiguousarray(state[:3 * n])
         self._fvec = fac.U @ u_prev - fac.kPtP @ self.z[:n]
         self._acc = _modal_to_canonical(fac, acc[None, :])[0]
-        return (*res, out[:n_out].copy())
+        return res
 
     def run_steps(self, n_steps: int) -> None:
         """Advance ``n_steps`` solver steps, feeding the decimator (outputs kept for advance)."""
@@ -742,12 +757,10 @@ class Simulation:
             self.run_steps(target_step - self.step)
         k0, y = self.decimator.pop(n_samples)
         y = self._physical_rows(self._to_canonical(y))
-        pts = []
-        while self._points and self._points[0][0] < k0 + n_samples:
-            p = self._points.popleft()
-            if p[0] >= k0:
-                pts.append(p)
-        pts = np.array(pts, float).reshape(-1, 5)
+        pts = np.concatenate(self._points) if self._points else np.empty((0, 5))
+        later = pts[:, 0] >= k0 + n_samples
+        self._points = [pts[later]] if np.any(later) else []
+        pts = pts[~later & (pts[:, 0] >= k0)]
         if pts.shape[0] != n_samples or np.any(np.diff(pts[:, 0]) != 1):
             raise RuntimeError("internal: point samples out of step with the decimator")
         return self._samples(k0, y, pts)
