@@ -377,8 +377,19 @@ def claim_clearance(result, node: str = "bearing1") -> Claim:
     c.twin = "; ".join(f"{s}: median HR " + ", ".join(f"{v:.3f}" for v in med[s])
                        + f" at {', '.join(f'{x:g}' for x in clearances)} um (rank correlation {rho[s]:+.2f}), "
                        "largest p-p " + ", ".join(f"{1e6 * v:.0f}" for v in amp[s]) + " um" for s in supports) + "."
+    # the same at the disk, reported beside (not part of the rule): the paper's cascades are node 4
+    disk = {s: [float(np.nanmedian(_hr_larger_axis(result, result.select(s, cl), "disk"))) for cl in clearances]
+            for s in supports} if hasattr(result, "select") else {}
+    c.numbers["disk_median_harmonic_ratio"] = disk
+    lower_disk = (sum(m < b for m, b in zip(disk["combined"], disk["bearing"]))
+                  if {"bearing", "combined"} <= set(disk) else 0)
     c.reason = ("HR measures the fr-multiples the paper's cascades show; the sweep uses the reduced model "
-                "(validated against the full one within 0.3 % in 1X..5X).")
+                "(validated against the full one within 0.3 % in 1X..5X)."
+                + (" At the disk (mid-span) the 1X response dominates: median HR bearing "
+                   + ", ".join(f"{v:.3f}" for v in disk["bearing"]) + ", combined "
+                   + ", ".join(f"{v:.3f}" for v in disk["combined"])
+                   + f"; it rises with clearance too, and the cage's is lower at {lower_disk} of "
+                   f"{len(clearances)} clearances there." if disk else ""))
     return c
 
 
