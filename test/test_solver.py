@@ -250,7 +250,8 @@ def test_divergence_stops_with_time_and_place(rig):
 
 def test_core_and_analysis_import_without_ros():
     code = ("import sys; import rotor_twin.core.solver, rotor_twin.core.linear, rotor_twin.core.reduction, "
-            "rotor_twin.analysis.orders, rotor_twin.studies, rotor_twin.cli; "
+            "rotor_twin.analysis.orders, rotor_twin.studies, rotor_twin.cli, rotor_twin.streams, rotor_twin.reproduce, "
+            "rotor_twin.offline.bag; "
             "bad = [m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.split('.')[0].endswith('_msgs')]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
