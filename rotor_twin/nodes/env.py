@@ -12,23 +12,25 @@ import tempfile
 from pathlib import Path
 
 
-def fastdds_profile() -> Path:
-    """The project's Fast DDS profile for quick discovery on one host."""
+def fastdds_profile(network: bool = False) -> Path:
+    """The project's Fast DDS profile: loopback only with a large shared-memory segment (default),
+    or, for ``network`` (ROTOR_TWIN_NETWORK=ros), only the quicker discovery on the builtin transports."""
     from ..core.rig import default_rig_path
 
-    return default_rig_path().parent / "fastdds_localhost.xml"
+    return default_rig_path().parent / ("fastdds_network.xml" if network else "fastdds_localhost.xml")
 
 
 def ensure_ros_env(env: dict | None = None) -> dict:
     """Fill in the loopback defaults in ``env`` (default: os.environ) and return it."""
     env = os.environ if env is None else env
-    if env.get("ROTOR_TWIN_NETWORK", "local") != "ros":
+    network = env.get("ROTOR_TWIN_NETWORK", "local") == "ros"
+    if not network:
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if "ROS_LOG_DIR" not in env:
         env["ROS_LOG_DIR"] = str(Path(tempfile.gettempdir()) / "rotor_twin_ros_log")
     if "FASTRTPS_DEFAULT_PROFILES_FILE" not in env:
         try:
-            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile())
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile(network))
         except Exception:  # profile not found: discovery still works, only slower to start
             pass
     return env
