@@ -2,7 +2,7 @@
 
 A sweep is a grid (support x clearance x speed) of independent steady-state runs at constant
 speed (the paper's Figs. 12 to 14). Each point settles, then records a window from which it keeps
-the once-per-revolution Poincare points of the disk and the probes, the amplitude spectrum of the
+the once-per-revolution Poincare points of the disk, the journals and the probes, the amplitude spectrum of the
 disk's x displacement (the waterfall), the order amplitudes, harmonic ratios, period class and
 the largest ball load, all through the same functions the live analysis uses
 (:func:`rotor_twin.analysis.window.window_indicators`, :func:`poincare_section`,

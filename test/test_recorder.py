@@ -418,3 +418,28 @@ def test_topics_outside_the_table_are_recorded_once_they_appear(ros_env, tmp_pat
     meta = {x["topic_metadata"]["name"]: x["topic_metadata"] for x in bag.metadata(tmp_path / "extra")
             ["topics_with_message_count"]}
     assert meta["/rotor_twin_test/latched"]["offered_qos_profiles"][0]["durability"] == "transient_local"
+
+
+def test_a_parameter_change_while_recording_is_refused_and_recording_goes_on(simulator, tmp_path):
+    """Every recorder parameter is fixed at start-up: a change is refused with the reason, the bag
+    keeps every block."""
+    from rclpy.parameter import Parameter
+
+    from rotor_twin.nodes.recorder import RecorderNode
+
+    with RosGraph() as ros:
+        probe = Probe(ros)
+        rec = ros.add(RecorderNode(context=ros.context, parameter_overrides=[
+            Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="fixed"),
+            Parameter("topics", value=[SENSORS])]))
+        probe.blocks.wait(timeout=START_TIMEOUT, what="the simulator's first sensor block")
+        _record_for(probe, 1.0)
+        results = rec.set_parameters([Parameter("topics", value=["/other"]),
+                                      Parameter("output_dir", value="/elsewhere")])
+        assert [r.successful for r in results] == [False, False]
+        assert all("read-only" in r.reason or "read only" in r.reason for r in results), [r.reason for r in results]
+        assert rec.get_parameter("topics").value == [SENSORS]
+        _record_for(probe, 1.0)
+        assert rec.stop()
+    c = bag.continuity(bag.read_blocks(tmp_path / "fixed", SENSORS))
+    assert c.ok and c.t_end - c.t_start > 1.5, str(c)
