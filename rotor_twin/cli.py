@@ -296,7 +296,7 @@ def _number_list(low_open: bool):
 
 def cmd_sweep(args) -> int:
     from .sweep import SweepInterrupted, SweepSpec, run_sweep
-    from .sweep_figures import write_figures
+    from .offline.sweep_figures import write_figures
 
     rig = _rig(args)
     if args.speeds_rpm is not None:

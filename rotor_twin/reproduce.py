@@ -31,7 +31,7 @@ from .analysis.indicators import classify_period, poincare_section
 from .analysis.orders import order_amplitudes, order_ellipse, orbit_major_semi_axis
 from .analysis.spectra import amplitude_spectrum
 from .core.fe import assemble
-from .figures import save, subplots
+from .offline.figures import save, subplots
 from .core.linear import natural_frequencies
 from .core.rig import Rig
 from .core.sensors import stream_arrays, stream_layout
@@ -497,7 +497,7 @@ def fig_accel(cases: dict, path: Path) -> str:
 
 
 def fig_sweep_grid(result, kind: str, clearances, path: Path) -> str:
-    from .sweep_figures import bifurcation_axes, waterfall_axes
+    from .offline.sweep_figures import bifurcation_axes, waterfall_axes
 
     supports = [s for s in ("bearing", "combined") if s in set(result.support)]
     fig, axs = subplots(len(supports), len(clearances), figsize=(3.2 * len(clearances), 3.0 * len(supports)),

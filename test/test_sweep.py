@@ -204,7 +204,7 @@ def test_poincare_points_coincide_only_for_a_commensurate_cage(rig):
 
 
 def test_sweep_modules_import_no_ros():
-    code = ("import sys, rotor_twin.sweep, rotor_twin.sweep_figures; "
+    code = ("import sys, rotor_twin.sweep, rotor_twin.offline.sweep_figures; "
             "bad = [m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.split('.')[0].endswith('_msgs')]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -43,7 +43,7 @@ from ..analysis.indicators import poincare_section
 from ..analysis.orders import order_amplitudes, order_ellipse, orbit_major_semi_axis, orbit_peak_to_peak
 from ..analysis.spectra import RunningSpectrum, amplitude_spectrum, main_lobe_half_width
 from ..analysis.window import KEYPHASOR_ANGLE, KEYPHASOR_SPEED, select_rows, window_indicators, xy_pairs
-from ..figures import figure, save, subplots
+from .figures import figure, save, subplots
 from . import bag as _bag
 from .bag import JOINT_TRAJECTORY, BagError
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .sweep import SweepResult
+from ..sweep import SweepResult
 
 __all__ = ["bifurcation_axes", "waterfall_axes", "bifurcation_figure", "waterfall_figure", "write_figures",
            "figure_name"]
