@@ -171,6 +171,7 @@ def test_steady_tones_put_the_waterfall_and_spectrum_peaks_at_the_tones(steady_r
     pts = rep.items["poincare"].arrays["points"]["probe2"]
     # equal up to the linear interpolation of the crossing (docs: ~2e-3 of the orbit at 40 Hz)
     assert np.max(np.abs(pts - pts[0])) <= 5e-3 * A1["probe2"]
+    assert s["responses_at_speeds"] == {"status": "absent", "reason": "steady speed: see waveform/spectrum/poincare"}
     # accelerometers: 3X tone, RMS g / sqrt 2
     acc = s["support_accelerations"]["accelerometers"]["channels"]["accel1_x"]
     assert acc["dominant"]["frequency_hz"] == pytest.approx(3 * F_SHAFT)
@@ -200,21 +201,31 @@ def test_summary_is_strict_json_with_units_in_the_keys(steady_report):
 
 RUNUP_FROM, RUNUP_TO, RUNUP_S = 1200.0, 3600.0, 12.0      # rpm, rpm, s: 200 rpm/s
 PEAK_RPM, WIDTH_RPM, A_PEAK = 2400.0, 300.0, 80e-6
+RAMP_RPM_S = (RUNUP_TO - RUNUP_FROM) / RUNUP_S
 
 
-def test_runup_gives_amplitude_against_speed_with_the_peak_at_the_right_speed(tmp_path, rig):
-    t = np.arange(int(RUNUP_S * FS)) / FS
-    rate = (RUNUP_TO - RUNUP_FROM) / RUNUP_S / 60.0                 # Hz/s
+def bump(speed_rpm):
+    """1X amplitude (m) of probe2 at a speed: a resonance-like bump, symmetric in speed."""
+    return A_PEAK / np.sqrt(1 + ((np.asarray(speed_rpm) - PEAK_RPM) / WIDTH_RPM) ** 2)
+
+
+def runup_bag(path, to_rpm=RUNUP_TO):
+    """A run-up from RUNUP_FROM at RAMP_RPM_S to `to_rpm`, pure forward 1X of amplitude bump(speed)."""
+    seconds = (to_rpm - RUNUP_FROM) / RAMP_RPM_S
+    t = np.arange(int(round(seconds * FS))) / FS
+    rate = RAMP_RPM_S / 60.0                                        # Hz/s
     f = RUNUP_FROM / 60.0 + rate * t
     phi = 2 * np.pi * (RUNUP_FROM / 60.0 * t + rate * t ** 2 / 2)
-    # a resonance-like bump, symmetric in speed: the 1X amplitude follows the speed
-    u = (60.0 * f - PEAK_RPM) / WIDTH_RPM
-    amp = A_PEAK / np.sqrt(1 + u ** 2)
+    amp = bump(60.0 * f)
     cols = tone_columns(phi, 2 * np.pi * f)
     for p, a in A1.items():
         cols[f"{p}_x"] = amp * a / A1["probe2"] * np.cos(phi)
         cols[f"{p}_y"] = amp * a / A1["probe2"] * np.sin(phi)
-    path = write_bag(tmp_path / "runup", {SENSORS: blocks_of(cols, NAMES)})
+    return write_bag(path, {SENSORS: blocks_of(cols, NAMES)})
+
+
+def test_runup_gives_amplitude_against_speed_with_the_peak_at_the_right_speed(tmp_path, rig):
+    path = runup_bag(tmp_path / "runup")
     rep = report.analyse(report.load_bag(path), rig=rig)
     s = report.summary(rep)
     assert s["regime"] == "run-up" and s["speed"]["spread"] > 0.5
@@ -241,6 +252,56 @@ def test_runup_gives_amplitude_against_speed_with_the_peak_at_the_right_speed(tm
     assert abs(wf["peak"]["frequency_hz"] - PEAK_RPM / 60) <= 2 * wf["resolution_hz"]
     # the reference window is the frame at the resonance
     assert abs(s["reference_window"]["speed_rpm"] - PEAK_RPM) <= 100.0
+
+    # responses at 0.63, 1 and 1.09 x the located peak speed (the paper's Figs. 8c-e, 9c-e)
+    rs = s["responses_at_speeds"]
+    assert rs["status"] == "ok" and rs["channel"] == "probe2_y" and rs["peak_speed_rpm"] == c["peak_speed_rpm"]
+    assert list(rs["speeds"]) == ["0.63", "1.00", "1.09"]
+    windows = np.array(run["speed_rpm"])
+    for r, e in zip((0.63, 1.0, 1.09), rs["speeds"].values()):
+        assert e["status"] == "ok" and e["ratio"] == r
+        # the window nearest r x peak, and (windows 100 rpm apart) within its own 200 rpm spread of it
+        assert e["speed_rpm"] == pytest.approx(windows[np.argmin(np.abs(windows - r * c["peak_speed_rpm"]))])
+        assert e["speed_spread_rpm"] == pytest.approx(RAMP_RPM_S * 1.0, rel=0.01)
+        assert abs(e["speed_rpm"] - r * PEAK_RPM) <= e["speed_spread_rpm"] / 2
+        assert e["offset_rpm"] == pytest.approx(e["speed_rpm"] - r * c["peak_speed_rpm"])
+        # the order fit reads the mean of the tone's amplitude over the window's 200 rpm; against
+        # the amplitude at the window's mean speed that is off by about bump'' h^2 / 6 (h = 100 rpm),
+        # largest at the peak: 1 - 3 asinh(1/3) = 1.8 % low (0.3 % at 0.63, 0.2 % at 1.09): 2.5 %
+        a1 = e["spectrum"]["orders"]["1X"]
+        assert _close(a1, float(bump(e["speed_rpm"])), 0.025), (r, a1 / bump(e["speed_rpm"]))
+        # and within 1e-3 of that mean itself (the fit of a slowly varying amplitude)
+        u = np.linspace(e["speed_rpm"] - 100.0, e["speed_rpm"] + 100.0, 2001)
+        assert _close(a1, float(np.mean(bump(u))), 1e-3), r
+        assert e["spectrum"]["harmonic_ratio"] < 1e-2                 # a pure 1X
+        peaks = {p["order"]: p for p in e["spectrum"]["peaks"]}
+        assert abs(peaks[1]["frequency_hz"] - e["speed_rpm"] / 60) <= 2 * e["spectrum"]["resolution_hz"]
+        assert peaks[1]["amplitude_m"] > 0.8 * a1                       # the chirp spreads 3.3 Hz over 1 s
+        # one section point per revolution of the window, from the report's poincare code path
+        sec = e["poincare"]
+        assert sec["section"] == "probe2" and sec["channels"] == ["probe2_x", "probe2_y"]
+        assert abs(sec["points"] - e["speed_rpm"] / 60 * 1.0) <= 1
+        # successive points move by the amplitude's drift over one revolution: period-1 still
+        assert sec["period_class"] == "period-1"
+        wv = e["waveform"]
+        assert wv["revolutions"] == 5
+        assert wv["t_end_s"] - wv["t_start_s"] == pytest.approx(5 * 60 / e["speed_rpm"], abs=2 / FS)
+        assert e["t_start_s"] <= wv["t_start_s"] and wv["t_end_s"] == pytest.approx(e["t_end_s"])
+    png = report.PLOTS["responses_at_speeds"](rep.items["responses_at_speeds"], tmp_path / "speeds.png")
+    assert png.stat().st_size > 10_000
+
+
+def test_a_runup_that_stops_short_of_1_09_x_the_peak_marks_that_speed_absent(tmp_path, rig):
+    # windows' mean speeds 1300..2500 rpm; 1.09 x 2400 = 2616 rpm, the nearest window 4.4 % below
+    rep = report.analyse(report.load_bag(runup_bag(tmp_path / "short", to_rpm=2600.0)), rig=rig)
+    rs = report.summary(rep)["responses_at_speeds"]
+    assert rs["status"] == "ok" and abs(rs["peak_speed_rpm"] - PEAK_RPM) <= 10.0
+    assert [e["status"] for e in rs["speeds"].values()] == ["ok", "ok", "absent"]
+    far = rs["speeds"]["1.09"]
+    assert far["target_speed_rpm"] == pytest.approx(1.09 * rs["peak_speed_rpm"])
+    assert "no 1 s window within 2% of 2616 rpm" in far["reason"] and "1300-2500 rpm" in far["reason"]
+    png = report.PLOTS["responses_at_speeds"](rep.items["responses_at_speeds"], tmp_path / "speeds.png")
+    assert png.stat().st_size > 10_000
 
 
 # --- rig data: the sensors stream only ----------------------------------------------------------

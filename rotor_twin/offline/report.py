@@ -14,8 +14,10 @@ that tests check numbers without drawing:
    speed, or time when steady), ``amplitude_vs_speed`` (run-up: 1X and p-p per probe and node),
    ``waveform`` (a few revolutions of each probe), ``spectrum`` (1X..5X peaks, orders and the
    live node's indicators), ``orbits`` (every node, and the probes), ``ods`` (operational
-   deflection shape along the shaft), ``poincare`` (mid-span probe and disk node), ``bearing_loads``
-   (each ball), ``support_accelerations`` (accelerometers and the support stream).
+   deflection shape along the shaft), ``poincare`` (mid-span probe and disk node),
+   ``responses_at_speeds`` (run-up/coast-down: waveform, Poincare section and spectrum of the
+   main channel at 0.63, 1 and 1.09 x the 1X peak speed, the paper's Figs. 8c-e and 9c-e),
+   ``bearing_loads`` (each ball), ``support_accelerations`` (accelerometers and the support stream).
 
    An item whose stream is not in the bag (a bag of rig sensors has only ``sensors``) has status
    ``absent`` with the reason, and no figure.
@@ -54,7 +56,9 @@ DEFAULT_PREFIX = "/rotor_twin/simulator"
 #: The block streams the report reads and the field kept of each (msg_docs: the others are not used).
 STREAMS = {"sensors": "positions", "dofs": "positions", "bearing_loads": "effort", "support": "accelerations"}
 ITEMS = ("speed", "waterfall", "amplitude_vs_speed", "waveform", "spectrum", "orbits", "ods", "poincare",
-         "bearing_loads", "support_accelerations")
+         "responses_at_speeds", "bearing_loads", "support_accelerations")
+#: The items computed from the sensors stream with its keyphasor (absent together when it is unusable).
+SENSOR_ITEMS = ITEMS[:ITEMS.index("bearing_loads")]
 
 # The live analysis node's defaults (rotor_twin.nodes.analysis): the same frames, windows, speeds.
 FRAME_LENGTH = 2048             # waterfall and run-up windows, samples (1 Hz bins at 2048 Hz)
@@ -70,6 +74,10 @@ ORBIT_REVOLUTIONS = 5
 HARMONICS = (1, 2, 3, 4, 5)
 #: Highest order shown in the waterfall: the 5X line and the upper half of its main lobe.
 WATERFALL_MAX_ORDER = 5.5
+#: Speeds of the paper's Figs. 8c-e / 9c-e as fractions of the critical speed (here: the 1X peak
+#: speed of the main channel), and how near (relative) a window's mean speed must come to one.
+SPEED_RATIOS = (0.63, 1.0, 1.09)
+SPEED_MATCH = 0.02
 LOAD_TRACE_S = 0.5              # contact loads drawn over the last half second of the reference window
 _TWO_PI = 2.0 * math.pi
 
@@ -518,7 +526,7 @@ def analyse(data: BagData, *, rig=None, channels=None, frame_length: int = FRAME
     if longest is not None and longest.n < 256:
         why = f"the longest continuous segment of {sensors.topic} has {longest.n} samples, fewer than 256"
     if why:
-        for name in ITEMS[:8]:
+        for name in SENSOR_ITEMS:
             items[name] = _absent(name, why)
         reference = {"status": "absent", "reason": why}
         regime = "unknown"
@@ -536,6 +544,8 @@ def analyse(data: BagData, *, rig=None, channels=None, frame_length: int = FRAME
         items["spectrum"] = _spectrum_item(ref, channels, fs)
         items["orbits"], items["ods"] = _orbit_items(data, ref, kp, channels, rig, fs)
         items["poincare"] = _poincare_item(data, ref, kp, main, channels, rig, items["spectrum"], fs)
+        items["responses_at_speeds"] = _speeds_item(frames, kp, main, channels, regime,
+                                                    items["amplitude_vs_speed"], fs, length)
     items["bearing_loads"] = _bearing_loads_item(data, ref)
     items["support_accelerations"] = _acceleration_item(data, ref, kp)
     return Report(data, list(channels), main, regime, reference, {k: items[k] for k in ITEMS},
@@ -610,6 +620,13 @@ def _speed_item(segs, kp: _Keyphasor, frames: _Frames, fs) -> tuple[Item, str]:
     return Item("speed", values=values, arrays={"t": hist_t, "speed_rpm": [w * 60 / _TWO_PI for w in hist_w]}), regime
 
 
+def _window(seg: Segment, sl: slice, kp: _Keyphasor, channels) -> dict:
+    """Samples `sl` of a sensors segment: channels, shaft angle and speed, times."""
+    angle, w = kp.of(seg)
+    return {"segment": seg, "slice": sl, "angle": angle[sl], "speed": w[sl], "t": seg.times(sl.start, sl.stop),
+            "x": seg.rows(channels, sl)}
+
+
 def _reference(frames: _Frames, segs, kp, main, channels, regime, fs, reference_length, length):
     """The window of the waveform, spectrum, orbits and Poincare items: the last reference_length
     samples of the longest segment when steady; for a run-up, the frame of the largest 1X
@@ -626,10 +643,8 @@ def _reference(frames: _Frames, segs, kp, main, channels, regime, fs, reference_
         sl = slice(max(0, seg.n - reference_length), seg.n)
         why = (f"the last {(sl.stop - sl.start) / fs:g} s of the longest continuous segment"
                + (" (the speed is steady)" if regime == "steady" else " (no window reached the minimum speed)"))
-    angle, w = kp.of(seg)
-    ref = {"segment": seg, "slice": sl, "angle": angle[sl], "speed": w[sl], "t": seg.times(sl.start, sl.stop),
-           "x": seg.rows(channels, sl)}
-    speed = float(np.mean(w[sl]))
+    ref = _window(seg, sl, kp, channels)
+    speed = float(np.mean(ref["speed"]))
     values = {"status": "ok", "t_start_s": float(ref["t"][0]), "t_end_s": float(ref["t"][-1] + 1 / fs),
               "samples": sl.stop - sl.start, "speed_rpm": _rpm(speed), "frequency_hz": speed / _TWO_PI,
               "why": why}
@@ -739,14 +754,14 @@ def _named_nodes(rig) -> dict[int, str]:
     return out
 
 
-def _waveform_item(ref, channels, fs) -> Item:
+def _waveform_item(ref, channels, fs, over: str = "the reference window") -> Item:
     w = float(np.mean(ref["speed"]))
     n = ref["x"].shape[1]
     m = n if w <= 0 else min(n, int(math.ceil(WAVEFORM_REVOLUTIONS * _TWO_PI / w * fs)) + 1)
     x = ref["x"]
     values = {"revolutions": WAVEFORM_REVOLUTIONS if m < n else w * n / fs / _TWO_PI,
               "t_start_s": float(ref["t"][n - m]), "t_end_s": float(ref["t"][-1] + 1 / fs),
-              "statistics_over": "the reference window", "channels": {}}
+              "statistics_over": over, "channels": {}}
     for i, c in enumerate(channels):
         values["channels"][c] = {"mean_m": float(x[i].mean()), "pp_m": float(np.ptp(x[i])),
                                  "rms_ac_m": float(np.std(x[i]))}
@@ -879,20 +894,23 @@ def _section_entry(x, y, angle, ind, i) -> tuple[dict, np.ndarray]:
              "dispersion": float(ind.poincare_dispersion[i]), "chaos_k": float(ind.chaos_k[i])}, points)
 
 
-def _poincare_item(data: BagData, ref, kp: _Keyphasor, main, channels, rig, spectrum: Item, fs) -> Item:
-    sections, arrays = {}, {}
+def _probe_section(ref, main, channels, ind) -> tuple[str, dict, np.ndarray]:
+    """(name, entry, points) of the section of the main channel's x/y pair over a window (of the
+    channel alone when it has no pair); `ind` holds the window's indicators of `channels`."""
     pair = _pair(main, channels)
-    ind = spectrum.arrays["indicators"]
     if pair is None:
         i = channels.index(main)
         entry, pts = _section_entry(ref["x"][i], ref["x"][i], ref["angle"], ind, i)
-        sections[main] = {"channels": [main], **entry}
-        arrays[main] = pts[:, :1]
-    else:
-        i = channels.index(pair[0])
-        entry, pts = _section_entry(ref["x"][i], ref["x"][channels.index(pair[1])], ref["angle"], ind, i)
-        sections[pair[0][:-2]] = {"channels": list(pair), **entry}
-        arrays[pair[0][:-2]] = pts
+        return main, {"channels": [main], **entry}, pts[:, :1]
+    i = channels.index(pair[0])
+    entry, pts = _section_entry(ref["x"][i], ref["x"][channels.index(pair[1])], ref["angle"], ind, i)
+    return pair[0][:-2], {"channels": list(pair), **entry}, pts
+
+
+def _poincare_item(data: BagData, ref, kp: _Keyphasor, main, channels, rig, spectrum: Item, fs) -> Item:
+    sections, arrays = {}, {}
+    name, entry, pts = _probe_section(ref, main, channels, spectrum.arrays["indicators"])
+    sections[name], arrays[name] = entry, pts
     dofs = data.streams.get("dofs")
     disk = f"n{rig.disk.node + 1}" if rig is not None else None
     if dofs is None:
@@ -918,6 +936,70 @@ def _poincare_item(data: BagData, ref, kp: _Keyphasor, main, channels, rig, spec
               "interpolation); class from rotor_twin.analysis.indicators.classify_period, as the live node",
               "sections": sections}
     return Item("poincare", values=values, arrays={"points": arrays})
+
+
+def _speeds_item(frames: _Frames, kp: _Keyphasor, main, channels, regime, runup: Item, fs, length) -> Item:
+    """Waveform, Poincare section and spectrum of the main channel in the windows nearest in mean
+    speed to each of SPEED_RATIOS times its 1X peak speed (the paper's Figs. 8c-e and 9c-e).
+
+    The windows are the run-up windows (`length` samples); the window's order fit, spectrum and
+    section are those of the waveform, spectrum and poincare items (same helpers), over the main
+    channel and its x/y partner.
+    """
+    name = "responses_at_speeds"
+    if regime == "steady":
+        return _absent(name, "steady speed: see waveform/spectrum/poincare")
+    if not runup.ok:
+        return _absent(name, runup.reason)
+    peak = runup.values["probes"][main].get("peak_speed_rpm")
+    if peak is None:
+        return _absent(name, f"no window of {main} reached {MIN_SPEED_RPM:g} rpm: no 1X peak speed")
+    speed_rpm = frames.speed * 60 / _TWO_PI
+    valid = np.flatnonzero(np.isfinite(frames.amp_1x[:, channels.index(main)]))
+    lo, hi = float(speed_rpm[valid].min()), float(speed_rpm[valid].max())
+    chans = list(_pair(main, channels) or (main,))
+    m = chans.index(main)
+    speeds, rows = {}, []
+    for r in SPEED_RATIOS:
+        target = r * peak
+        f = int(valid[np.argmin(np.abs(speed_rpm[valid] - target))])
+        off = float(speed_rpm[f] - target)
+        head = {"ratio": r, "target_speed_rpm": target}
+        if abs(off) > SPEED_MATCH * target:
+            why = (f"no {length / fs:g} s window within {SPEED_MATCH:.0%} of {target:.0f} rpm: the windows' mean "
+                   f"speeds span {lo:.0f}-{hi:.0f} rpm, the nearest {speed_rpm[f]:.0f} rpm ({off / target:+.1%})")
+            speeds[f"{r:.2f}"] = {"status": "absent", "reason": why, **head}
+            rows.append((r, None, why))
+            continue
+        seg = frames.segments[frames.seg_index[f]]
+        win = _window(seg, slice(int(frames.start[f]), int(frames.start[f]) + length), kp, chans)
+        wave = _waveform_item(win, chans, fs, over="the window")
+        spec = _spectrum_item(win, chans, fs)
+        section_name, section, pts = _probe_section(win, main, chans, spec.arrays["indicators"])
+        ch = spec.values["channels"][main]
+        speeds[f"{r:.2f}"] = {
+            "status": "ok", **head, "speed_rpm": float(speed_rpm[f]), "offset_rpm": off,
+            "offset_fraction": off / target, "speed_spread_rpm": _rpm(frames.speed_spread[f]),
+            "t_start_s": float(win["t"][0]), "t_end_s": float(win["t"][-1] + 1 / fs),
+            "waveform": {"revolutions": wave.values["revolutions"], "t_start_s": wave.values["t_start_s"],
+                         "t_end_s": wave.values["t_end_s"], **wave.values["channels"][main]},
+            "poincare": {"section": section_name, **section},
+            "spectrum": {"resolution_hz": spec.values["resolution_hz"],
+                         "frequency_1x_hz": spec.values["frequency_1x_hz"], "peaks": ch["peaks"],
+                         "orders": {f"{k}X": ch["orders"][f"{k}X"]["amplitude_m"] for k in HARMONICS}
+                         if "orders" in ch else None,
+                         "harmonic_ratio": ch["harmonic_ratio"]}}
+        rows.append((r, {"t": wave.arrays["t"], "x": wave.arrays["x"][m], "points": pts,
+                         "freqs": spec.arrays["freqs"], "amp": spec.arrays["amp"][m], "fr": spec.arrays["fr"],
+                         "speed_rpm": float(speed_rpm[f]), "section": section}, ""))
+    values = {"channel": main, "peak_speed_rpm": peak, "peak_from": f"amplitude_vs_speed, {main}",
+              "window_s": length / fs, "match": f"the window of mean speed nearest ratio x peak; absent "
+              f"beyond {SPEED_MATCH:.0%}", "amplitude": "zero-to-peak; peaks: the largest bin within the "
+              "window's main lobe of each harmonic; orders: fitted on the shaft angle", "speeds": speeds}
+    if not any(e["status"] == "ok" for e in speeds.values()):
+        return Item(name, "absent", f"no window within {SPEED_MATCH:.0%} of {', '.join(f'{r:g}' for r in SPEED_RATIOS)}"
+                    f" x {peak:.0f} rpm", values)
+    return Item(name, values=values, arrays={"rows": rows, "channel": main})
 
 
 def _window_of(stream: Stream, ref) -> tuple[Segment, slice, str]:
@@ -1242,6 +1324,51 @@ def plot_poincare(item: Item, path: Path) -> Path:
     return save(fig, path)
 
 
+def plot_responses_at_speeds(item: Item, path: Path) -> Path:
+    """Draw waveform, Poincare map and spectrum (log amplitude) of the main channel, a row per speed."""
+    rows = item.arrays["rows"]
+    main = item.arrays["channel"]
+    fig, axes = subplots(len(rows), 3, figsize=(13, 3.2 * len(rows)), layout="constrained", squeeze=False)
+    for (r, a, why), (ax_w, ax_p, ax_s) in zip(rows, axes):
+        if a is None:
+            for ax in (ax_w, ax_p, ax_s):
+                ax.set_axis_off()
+            ax_p.text(0.5, 0.5, f"{r:g} x peak speed: absent\n{why}", ha="center", va="center", wrap=True,
+                      fontsize=8, transform=ax_p.transAxes)
+            continue
+        label = f"{r:g} x peak, {a['speed_rpm']:.0f} rpm"
+        ax_w.plot(a["t"], _um(a["x"]), lw=1)
+        ax_w.set_xlabel("time (s)")
+        ax_w.set_ylabel(f"{main} (um)")
+        ax_w.set_title(f"{label}: waveform", fontsize=9)
+        pts = a["points"]
+        if pts.shape[1] == 2:
+            ax_p.plot(_um(pts[:, 0]), _um(pts[:, 1]), ".", ms=4)
+            ax_p.set_aspect("equal", adjustable="datalim")     # a drift in amplitude shows as a line
+            ax_p.set_xlabel(f"{a['section']['channels'][0]} (um)")
+            ax_p.set_ylabel(f"{a['section']['channels'][1]} (um)")
+        else:
+            ax_p.plot(_um(pts[:, 0]), ".", ms=4)
+            ax_p.set_xlabel("revolution")
+            ax_p.set_ylabel(f"{main} (um)")
+        ax_p.set_title(f"Poincare map: {a['section']['period_class']} ({a['section']['points']} points)", fontsize=9)
+        keep = (a["freqs"] > 0) & (a["freqs"] <= WATERFALL_MAX_ORDER * a["fr"])
+        amp = _um(a["amp"][keep])
+        ax_s.semilogy(a["freqs"][keep], np.where(amp > 0, amp, np.nan), lw=0.8)
+        if amp.max() > 0:                   # five decades: the harmonics, not the window's far sidelobes
+            ax_s.set_ylim(1e-5 * amp.max(), 2 * amp.max())
+        for k in HARMONICS:
+            ax_s.axvline(k * a["fr"], color="C1", lw=0.6, ls=":")
+        ax_s.set_xlabel("frequency (Hz); dotted: 1X..5X")
+        ax_s.set_ylabel("amplitude (um)")
+        ax_s.set_title("amplitude spectrum", fontsize=9)
+        for ax in (ax_w, ax_p, ax_s):
+            ax.grid(alpha=0.3)
+    fig.suptitle(f"{main} at {', '.join(f'{r:g}' for r, _, _ in rows)} x the 1X peak speed "
+                 f"({item.values['peak_speed_rpm']:.0f} rpm; {item.values['window_s']:g} s windows)")
+    return save(fig, path)
+
+
 def plot_bearing_loads(item: Item, path: Path) -> Path:
     """Draw the contact load of each ball against time, one panel per bearing."""
     a = item.arrays
@@ -1283,7 +1410,8 @@ def plot_support_accelerations(item: Item, path: Path) -> Path:
 
 PLOTS = {"speed": plot_speed, "waterfall": plot_waterfall, "amplitude_vs_speed": plot_amplitude_vs_speed,
          "waveform": plot_waveform, "spectrum": plot_spectrum, "orbits": plot_orbits, "ods": plot_ods,
-         "poincare": plot_poincare, "bearing_loads": plot_bearing_loads,
+         "poincare": plot_poincare, "responses_at_speeds": plot_responses_at_speeds,
+         "bearing_loads": plot_bearing_loads,
          "support_accelerations": plot_support_accelerations}
 
 
