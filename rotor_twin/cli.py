@@ -357,7 +357,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_reproduce(args) -> int:
     from . import reproduce as rep
-    from .sweep import SweepInterrupted
+    from .sweep import SweepInterrupted, json_default
 
     rig = _rig(args)
     settings = rep.Settings.quick() if args.quick else rep.Settings()
@@ -385,7 +385,7 @@ def cmd_reproduce(args) -> int:
                                               "numbers": c.numbers} for c in claims],
                "meta": meta, "rig": rig_summary(rig)}
     text = "\n".join(f"{c.verdict:>9}  {c.title}" for c in claims) + f"\nwrote {md}"
-    print(json.dumps(payload, default=rep._json_default) if args.json else text)
+    print(json.dumps(payload, default=json_default) if args.json else text)
     return 0
 
 

@@ -36,7 +36,8 @@ from .core.linear import natural_frequencies
 from .core.rig import Rig
 from .core.sensors import stream_arrays, stream_layout
 from .core.solver import Samples, Simulation
-from .studies import beat_period, runup
+from .studies import beat_period, runup, settle
+from .sweep import json_default
 
 __all__ = ["Claim", "SteadyCase", "steady_case", "reproduce", "write_markdown"]
 
@@ -94,11 +95,7 @@ def steady_case(rig: Rig, support: str, speed_rpm: float, *, settle_s: float = 2
     and a whole number of beat periods (:func:`rotor_twin.studies.beat_period`) when they are short."""
     sim = Simulation(rig, support, speed_rpm=speed_rpm, reduced=reduced)
     fs = sim.output_rate
-    n = int(round(settle_s * fs))
-    while n > 0:
-        k = min(n, 4096)
-        sim.advance(k)
-        n -= k
+    settle(sim, settle_s)
     f_r = speed_rpm / 60.0
     window = min_revs / f_r
     tb = beat_period(rig, speed_rpm)
@@ -323,9 +320,13 @@ def claim_accel(cases: dict) -> Claim:
     return c
 
 
+def _ok_points(result, support: str, clearance_um: float) -> np.ndarray:
+    """Indices of the finished points of one support and clearance."""
+    return np.nonzero((result.support == support) & (result.clearance_um == clearance_um) & (result.status == "ok"))[0]
+
+
 def _chaotic_fraction(result, support: str, clearance_um: float, channel: int) -> tuple[float, int, dict]:
-    idx = np.nonzero((result.support == support) & (result.clearance_um == clearance_um)
-                     & (result.status == "ok"))[0]
+    idx = _ok_points(result, support, clearance_um)
     labels = [str(result.period_class[i, channel]) for i in idx]
     counts: dict = {}
     for lab in labels:
@@ -358,12 +359,16 @@ def claim_clearance(result, node: str = "bearing1") -> Claim:
 
     clearances = sorted(set(float(v) for v in result.clearance_um))
     supports = [s for s in ("bearing", "combined") if s in set(result.support)]
+    def median_hr(s, cl, where):
+        idx = _ok_points(result, s, cl)
+        return float(np.nanmedian(_hr_larger_axis(result, idx, where))) if idx.size else math.nan
+
     med, amp = {}, {}
     for s in supports:
         med[s], amp[s] = [], []
         for cl in clearances:
-            idx = np.nonzero((result.support == s) & (result.clearance_um == cl) & (result.status == "ok"))[0]
-            med[s].append(float(np.nanmedian(_hr_larger_axis(result, idx, node))) if idx.size else math.nan)
+            idx = _ok_points(result, s, cl)
+            med[s].append(median_hr(s, cl, node))
             amp[s].append(float(np.nanmax(result.orbit_pp_m[idx, list(result.channels).index(f"{node}_x")]))
                           if idx.size else math.nan)
     rho = {s: float(spearmanr(clearances, med[s]).statistic) if len(clearances) > 2 else math.nan for s in supports}
@@ -378,8 +383,7 @@ def claim_clearance(result, node: str = "bearing1") -> Claim:
                        + f" at {', '.join(f'{x:g}' for x in clearances)} um (rank correlation {rho[s]:+.2f}), "
                        "largest p-p " + ", ".join(f"{1e6 * v:.0f}" for v in amp[s]) + " um" for s in supports) + "."
     # the same at the disk, reported beside (not part of the rule): the paper's cascades are node 4
-    disk = {s: [float(np.nanmedian(_hr_larger_axis(result, result.select(s, cl), "disk"))) for cl in clearances]
-            for s in supports} if hasattr(result, "select") else {}
+    disk = {s: [median_hr(s, cl, "disk") for cl in clearances] for s in supports}
     c.numbers["disk_median_harmonic_ratio"] = disk
     lower_disk = (sum(m < b for m, b in zip(disk["combined"], disk["bearing"]))
                   if {"bearing", "combined"} <= set(disk) else 0)
@@ -608,16 +612,8 @@ def reproduce(rig: Rig, out_dir, *, settings: Settings | None = None, workers: i
     meta = {"settings": asdict(st), "wall": wall, "sweep_stats": sweep.stats,
             "sweep_points": len(sweep), "sweep_failed": int(np.sum(sweep.status != "ok"))}
     (figs / "summary.json").write_text(json.dumps({"claims": [asdict(c) for c in claims], "meta": meta},
-                                                  indent=1, default=_json_default) + "\n")
+                                                  indent=1, default=json_default) + "\n")
     return claims, meta
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o).__name__)
 
 
 def write_markdown(claims: list[Claim], meta: dict, path, *, rig: Rig, command: str) -> Path:

@@ -17,7 +17,7 @@ from .analysis.orders import order_amplitudes, order_ellipse, orbit_peak_to_peak
 from .core.rig import Rig
 from .core.solver import OUTPUT_RATE, Samples, Simulation
 
-__all__ = ["steady_state", "runup", "RunupResult", "calibrate_disk_mass", "summarize", "SummaryWindow"]
+__all__ = ["settle", "steady_state", "runup", "RunupResult", "calibrate_disk_mass", "summarize", "SummaryWindow"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,16 @@ def beat_period(rig: Rig, speed_rpm: float) -> float:
     return math.inf if d == 0 else 1.0 / d
 
 
+def settle(sim: Simulation, seconds: float, *, block: int = 2048) -> None:
+    """Advance ``seconds`` of simulated time and discard the samples (blocks of ``block`` samples:
+    the results do not depend on the chunking)."""
+    n = int(round(seconds * sim.output_rate))
+    while n > 0:
+        k = min(n, block)
+        sim.advance(k)
+        n -= k
+
+
 def steady_state(sim: Simulation, speed_rpm: float, *, settle_s: float = 1.5, min_window_s: float = 0.5,
                  max_window_s: float = 8.0) -> tuple[float, Samples]:
     """Steady 1X amplitude of the disk at constant ``speed_rpm``.
@@ -56,12 +66,7 @@ def steady_state(sim: Simulation, speed_rpm: float, *, settle_s: float = 1.5, mi
     sim.set_speed(speed_rpm)
     tb = beat_period(sim.rig, speed_rpm)
     window = tb * max(1, math.ceil(min_window_s / tb)) if tb <= max_window_s else max(min_window_s, 1.0)
-    n_settle = int(round(settle_s * sim.output_rate))
-    if n_settle:
-        while n_settle > 0:
-            k = min(n_settle, 2048)
-            sim.advance(k)
-            n_settle -= k
+    settle(sim, settle_s)
     s = sim.advance(max(16, int(round(window * sim.output_rate))))
     amp = order_ellipse(*_disk_orbit(sim, s), s.shaft_angle, 1.0)["major"]
     return amp, s

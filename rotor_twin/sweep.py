@@ -44,10 +44,11 @@ from .core.fe import Support
 from .core.rig import Rig, load_rig, rig_summary
 from .core.sensors import sensor_names, stream_arrays
 from .core.solver import DEFAULT_DT, OUTPUT_RATE, Simulation, SolverDivergence
+from .studies import settle
 
 __all__ = ["SWEEP_CODE_VERSION", "DEFAULT_SETTLE_S", "DEFAULT_WINDOW_S", "SUPPORTS", "SweepSpec", "SweepPoint",
            "SweepProgress", "SweepResult", "SweepInterrupted", "SweepError", "code_fingerprint", "point_key",
-           "sweep_point", "midspan_probe", "run_sweep", "read_npz"]
+           "sweep_point", "midspan_probe", "run_sweep", "read_npz", "json_default"]
 
 log = logging.getLogger(__name__)
 
@@ -191,11 +192,10 @@ def _canonical_rig(rig: Rig) -> dict:
     return d
 
 
-def _json_default(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
+def json_default(o):
+    """``default`` of json.dumps for numpy scalars and arrays."""
+    if isinstance(o, np.generic):
+        return o.item()
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
@@ -230,7 +230,7 @@ def point_key(spec: SweepSpec, point: SweepPoint) -> str:
                "support": point.support, "clearance_um": point.clearance_um, "speed_rpm": point.speed_rpm,
                "settle_s": spec.settle_s, "window_s": spec.window_s, "reduced": spec.reduced, "dt_s": spec.dt,
                "output_rate_hz": OUTPUT_RATE}
-    text = json.dumps(content, sort_keys=True, default=_json_default)
+    text = json.dumps(content, sort_keys=True, default=json_default)
     return hashlib.sha256(text.encode()).hexdigest()[:40]
 
 
@@ -275,11 +275,7 @@ def sweep_point(rig: Rig, support: str, speed_rpm: float, *, settle_s: float = D
         If the solution diverges.
     """
     sim = Simulation(rig, support, speed_rpm=speed_rpm, reduced=reduced, dt=dt)
-    n_settle = int(round(settle_s * sim.output_rate))
-    while n_settle > 0:
-        k = min(n_settle, 2048)
-        sim.advance(k)
-        n_settle -= k
+    settle(sim, settle_s)
     s = sim.advance(int(round(window_s * sim.output_rate)))
     fs = sim.output_rate
     d = 4 * rig.disk.node
@@ -504,7 +500,7 @@ class SweepResult:
         arrays = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
                   if isinstance(getattr(self, f.name), np.ndarray)}
         for name in ("spec", "rig", "stats"):
-            arrays[name + "_json"] = np.array(json.dumps(getattr(self, name), default=_json_default))
+            arrays[name + "_json"] = np.array(json.dumps(getattr(self, name), default=json_default))
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
         _write_bytes(path, buf.getvalue())

@@ -29,6 +29,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from ros_fixtures import Inbox, RosGraph, wait_until  # noqa: E402
 from rotor_twin.nodes.convert import msg_to_block  # noqa: E402
+from rotor_twin.nodes.processes import stop_processes  # noqa: E402
 from rotor_twin.nodes.recorder import DEFAULT_TOPICS, STATUS_NAME  # noqa: E402
 from rotor_twin.offline import bag  # noqa: E402
 
@@ -47,12 +48,7 @@ def simulator(ros_env, tmp_path_factory):
                               "-p", "speed_factor:=2.0", "-p", "speed_rpm:=2000.0"],
                              stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
     yield p
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-        try:
-            p.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            p.kill()
+    stop_processes([p], timeout=20)
 
 
 class Probe:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import struct
 import subprocess
 import sys
@@ -30,6 +29,7 @@ pytest.importorskip("matplotlib")
 from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 
 from rotor_twin import cli  # noqa: E402
+from rotor_twin.nodes.processes import stop_processes  # noqa: E402
 from rotor_twin.offline import bag, report  # noqa: E402
 
 FS = 2048.0
@@ -479,12 +479,7 @@ def test_a_recorded_twin_run_up_gives_every_item_and_its_figure(ros_env, tmp_pat
             wait_until(lambda: sim_time() >= t_set + 5.0, timeout=60, what="5 s of ramp")
     finally:
         for p in (rec, sim):                    # the recorder first: the bag gets every block published
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            stop_processes([p], timeout=30)
         for f in logs.values():
             f.close()
     assert rec.returncode == 0, (tmp_path / "recorder.log").read_text()
